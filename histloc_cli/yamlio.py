@@ -17,6 +17,14 @@ from histloc_cli.errors import InputError
 
 M = TypeVar("M", bound=pydantic.BaseModel)
 
+# libyaml's emitter where PyYAML was built with it (same text as the pure-Python one, ~4x faster)
+_DUMPER: type = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def dump_yaml(data: Any) -> str:
+    """``data`` (plain dicts, lists, scalars) as block YAML, keys in their given order."""
+    return str(yaml.dump(data, Dumper=_DUMPER, sort_keys=False))
+
 
 def _node_at(root: yaml.Node | None, loc: tuple[int | str, ...]) -> tuple[yaml.Node | None, bool]:
     """The YAML node at ``loc`` (or its deepest existing ancestor) and whether it was found exactly."""

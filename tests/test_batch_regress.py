@@ -287,7 +287,10 @@ def test_suite_discovery_and_option_errors(tmp_path: Path) -> None:
 
 
 _INTERRUPT_SCRIPT = textwrap.dedent("""
+    import signal
     import sys
+    # a shell's background job starts with SIGINT ignored, and Python then keeps it ignored: restore it
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {tests!r})
     from pathlib import Path
     from test_batch_fakes import fake_case, write_scenario

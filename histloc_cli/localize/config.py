@@ -12,11 +12,10 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from histloc_cli.errors import ConfigError
-from histloc_cli.yamlio import load_yaml_model, parse_yaml_model
+from histloc_cli.yamlio import dump_yaml, load_yaml_model, parse_yaml_model
 
 PosFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
@@ -321,7 +320,7 @@ class LocalizerConfig(_Model):
 
     def to_yaml(self) -> str:
         """The configuration as YAML (all defaults filled in); :func:`parse_localizer_config` reads it."""
-        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+        return dump_yaml(self.model_dump(mode="json"))
 
 
 def load_localizer_config(path: str | Path) -> LocalizerConfig:

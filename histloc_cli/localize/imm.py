@@ -151,6 +151,70 @@ def predict(state: ImmState, displacement_m: np.ndarray, q_sigma_m: np.ndarray) 
 
 
 @njit
+def _mix_predict(
+    x: np.ndarray,
+    P: np.ndarray,
+    mu: np.ndarray,
+    trans: np.ndarray,
+    u: np.ndarray,
+    q_sigma_m: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    c: np.ndarray,
+    xc: np.ndarray,
+    Pc: np.ndarray,
+) -> None:
+    """Steps 1 and 2a in one call (:func:`mix`, then :func:`predict`), and step 4 of the prediction with
+    the previous mode probabilities mu (what ``predict(...).combined()`` gives): fills x_out (H, M, 2),
+    P_out (H, M, 2, 2), c (H, M), xc (H, 2), Pc (H, 2, 2)."""
+    _mix(x, P, mu, trans, x_out, P_out, c)
+    n_h, n_m = mu.shape
+    for h in range(n_h):
+        for j in range(n_m):
+            x_out[h, j, 0] = x_out[h, j, 0] + u[0]
+            x_out[h, j, 1] = x_out[h, j, 1] + u[1]
+            q = q_sigma_m[j] * q_sigma_m[j]
+            P_out[h, j, 0, 0] += q
+            P_out[h, j, 1, 1] += q
+    _combine(x_out, P_out, mu, xc, Pc)
+
+
+def mix_predict(
+    state: ImmState, trans: np.ndarray, displacement_m: np.ndarray, q_sigma_m: np.ndarray
+) -> tuple[ImmState, np.ndarray]:
+    """``predict(mix(state, trans)[0], displacement_m, q_sigma_m)`` and c, in one compiled call; the
+    returned state's combined() is already filled in."""
+    h, m = state.mu.shape
+    if trans.shape != (m, m) or state.x.shape != (h, m, 2) or state.P.shape != (h, m, 2, 2):
+        raise ValueError(f"IMM shapes do not agree: mu {state.mu.shape}, trans {trans.shape}")
+    if q_sigma_m.shape != (m,) or displacement_m.shape != (2,):
+        raise ValueError(
+            f"IMM prediction needs u (2,) and q (M,), got {displacement_m.shape}, {q_sigma_m.shape}"
+        )
+    x = np.empty((h, m, 2))
+    P = np.empty((h, m, 2, 2))
+    c = np.empty((h, m))
+    xc = np.empty((h, 2))
+    Pc = np.empty((h, 2, 2))
+    _mix_predict(
+        np.ascontiguousarray(state.x, dtype=np.float64),
+        np.ascontiguousarray(state.P, dtype=np.float64),
+        np.ascontiguousarray(state.mu, dtype=np.float64),
+        np.ascontiguousarray(trans, dtype=np.float64),
+        np.ascontiguousarray(displacement_m, dtype=np.float64),
+        np.ascontiguousarray(q_sigma_m, dtype=np.float64),
+        x,
+        P,
+        c,
+        xc,
+        Pc,
+    )
+    out = ImmState(x, P, state.mu.copy())
+    out._combined = (xc, Pc)
+    return out, c
+
+
+@njit
 def _update(
     x: np.ndarray,
     P: np.ndarray,

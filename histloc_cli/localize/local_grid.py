@@ -83,24 +83,23 @@ def _accumulate_cones(
         c1 = min(n - 1, int(math.floor(xs1 / res_m)) + half + 1)
         r0 = max(0, int(math.floor(ys0 / res_m)) + half - 1)
         r1 = min(n - 1, int(math.floor(ys1 / res_m)) + half + 1)
+        # branch-free cell test, so the compiler vectorizes the row; adding 0.0 outside the cone and
+        # x + (-l) for x - l leave every sum bit-identical to the per-cell if/continue form
+        occ_value = logodds_occupied if occupied_arc[k] else 0.0
+        near = r - arc_half_m
+        half_res = 0.5 * res_m
         for row in range(r0, r1 + 1):
             cy = (row - half + 0.5) * res_m - sy
+            lrow = logodds[row]
             for col in range(c0, c1 + 1):
                 cx = (col - half + 0.5) * res_m - sx
                 d = math.sqrt(cx * cx + cy * cy)
-                if d > reach:
-                    continue
                 along = cx * ux + cy * uy
-                if along <= 0.0:
-                    continue
                 across = abs(cx * uy - cy * ux)
-                # inside the cone, or (narrow beams) within half a cell of its axis
-                if along < cos_half * d and across > 0.5 * res_m:
-                    continue
-                if d < r - arc_half_m:
-                    logodds[row, col] -= logodds_free
-                elif occupied_arc[k]:
-                    logodds[row, col] += logodds_occupied
+                # inside the reach, ahead of the sensor, and inside the cone or (narrow beams) within half a
+                # cell of its axis
+                inside = (d <= reach) & (along > 0.0) & ((along >= cos_half * d) | (across <= half_res))
+                lrow[np.uint64(col)] += (-logodds_free if d < near else occ_value) if inside else 0.0
 
 
 @njit

@@ -62,6 +62,65 @@ def _ovt_polar(states: np.ndarray, res_m: float, sectors: int, footprint: bool, 
     return count
 
 
+@njit
+def _ovt_tables(
+    n: int, res_m: float, sectors: int, footprint: bool, d: np.ndarray, k0: np.ndarray, k1: np.ndarray
+) -> None:
+    """Per cell of an n x n robot-centred grid, what :func:`_ovt_polar` computes from its position alone:
+    the length d (float64 (n, n), eq. 4) and the first and last sector k0, k1 (int64 (n, n), unwrapped) its
+    vector falls in. The cell geometry is the same on every update, so the polar histogram of a grid is
+    then a table lookup per occupied cell (:func:`_ovt_polar_from_tables`), with the same numbers."""
+    half = n // 2
+    two_pi = 2.0 * math.pi
+    for r in range(n):
+        y = (r - half + 0.5) * res_m
+        for c in range(n):
+            x = (c - half + 0.5) * res_m
+            beta = math.atan2(y, x)
+            if beta < 0.0:
+                beta += two_pi
+            dd = math.sqrt(x * x + y * y)
+            d[r, c] = dd
+            if footprint:
+                hw = math.asin(min(1.0, 0.5 * res_m / dd))
+                k0[r, c] = int(math.floor((beta - hw) / two_pi * sectors))
+                k1[r, c] = int(math.floor((beta + hw) / two_pi * sectors))
+            else:
+                k0[r, c] = int(beta / two_pi * sectors)
+                k1[r, c] = k0[r, c]
+
+
+@njit
+def _ovt_polar_from_tables(
+    states: np.ndarray, d: np.ndarray, k0: np.ndarray, k1: np.ndarray, sectors: int, polar: np.ndarray
+) -> int:
+    """:func:`_ovt_polar` with the per-cell geometry from :func:`_ovt_tables`: same polar, same count."""
+    n = states.shape[0]
+    polar[:] = 0.0
+    count = 0
+    for r in range(n):
+        for c in range(n):
+            if states[r, c] != 100:
+                continue
+            dd = d[r, c]
+            count += 1
+            for kk in range(k0[r, c], k1[r, c] + 1):
+                k = kk % sectors
+                if polar[k] == 0.0 or dd < polar[k]:  # eq. 5
+                    polar[k] = dd
+    return count
+
+
+class OvtTables:
+    """:func:`_ovt_tables` of one grid geometry (n cells of res_m, ``sectors``), computed once."""
+
+    def __init__(self, n: int, res_m: float, sectors: int, footprint: bool = True) -> None:
+        self.d = np.empty((n, n), dtype=np.float64)
+        self.k0 = np.empty((n, n), dtype=np.int64)
+        self.k1 = np.empty((n, n), dtype=np.int64)
+        _ovt_tables(int(n), float(res_m), int(sectors), bool(footprint), self.d, self.k0, self.k1)
+
+
 def ovt_polar_histogram(
     states: np.ndarray, *, resolution_m: float, sectors: int, footprint: bool = True
 ) -> tuple[np.ndarray, int]:
@@ -106,7 +165,8 @@ def _chi2_shifts(current: np.ndarray, reference: np.ndarray, shifts: np.ndarray,
         s = shifts[i]
         acc = 0.0
         for b in range(n):
-            h = current[(b + s) % n]
+            j = b + s  # s in [0, n): (b + s) mod n without a division
+            h = current[j - n if j >= n else j]
             g = reference[b]
             tot = h + g
             if tot == 0.0:

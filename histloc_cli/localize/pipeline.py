@@ -34,18 +34,19 @@ from histloc_cli.localize.config import (
     TrackingReference,
 )
 from histloc_cli.localize.gating import FeasibilityMonitor, gate_half_cells, inside_gate
-from histloc_cli.localize.histograms import best_shift, match_all_nodes, node_match, xy_histograms
-from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms, expected_ranges
+from histloc_cli.localize.histograms import node_match
+from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
 from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
-from histloc_cli.localize.local_grid import build_local_grid, place_readings
-from histloc_cli.localize.ovt import (
-    matching_orientation,
-    mean_threshold,
-    orientation_update,
-    ovt_polar_histogram,
-    wrap_angle,
+from histloc_cli.localize.ovt import OvtTables, orientation_update, ovt_polar_histogram, wrap_angle
+from histloc_cli.localize.step_kernels import (
+    global_match,
+    map_reference_polar,
+    observe,
+    weighted_histograms,
+    window_match,
 )
+from histloc_cli.localize.step_kernels import matching_orientation as step_matching_orientation
 from histloc_cli.log.records import LocalizationRecord
 
 ProgressFn = Callable[[int, int], None]
@@ -141,6 +142,7 @@ class _Localizer:
         self.node_hy = (hmap.hy * self.w[None, :, None].astype(np.int16)).astype(np.int16)
         self.full = int((self.w.max()) * self.n * self.n)
         self.hyps = HypothesisSet(self.n_models)
+        self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
         # the lattice points that hold a node (flat indices into lattice_index, row-major) and their node
         # ids, once per replay instead of once per belief image
         self.lattice_flat = np.flatnonzero(hmap.lattice_index.reshape(-1) >= 0)
@@ -177,6 +179,48 @@ class _Localizer:
     ) -> _Match | None:
         """Best eq. 1 match of the node nearest xp within the (widened) validation box around xp."""
         g = self.cfg.gating
+        imm_cfg = self.cfg.imm
+        if self.cfg.match.tracking_reference == TrackingReference.raycast:
+            return self._match_raycast(hx, hy, xp, S, widen)
+        out = self._match_out
+        # the box of the validation ellipse (a redraw widens it, never past the cube P of max_gate_cells),
+        # the nearest node, eq. 1 over the box per axis, the ellipse test: one compiled call
+        inside = window_match(
+            self.node_hx,
+            self.node_hy,
+            self.hmap.lattice_index,
+            self.hmap.node_xy_m,
+            self.hmap.lattice_origin_m[0],
+            self.hmap.lattice_origin_m[1],
+            self.hmap.params.node_spacing_m,
+            hx,
+            hy,
+            xp,
+            S,
+            widen,
+            self.pad,
+            self.res,
+            g.gate_chi2,
+            g.min_gate_cells,
+            g.max_gate_cells,
+            self.cfg.match.subcell,
+            self.kappa,
+            imm_cfg.measurement_sigma_m,
+            imm_cfg.measurement_sigma_max_m,
+            self.scale**2,
+            out,
+        )
+        if math.isnan(out[0]):  # no node near xp
+            return None
+        sigma = out[4:6].copy() if imm_cfg.laplace_noise else np.full(2, imm_cfg.measurement_sigma_m)
+        return _Match(out[0:2].copy(), float(out[2]), float(out[3]), bool(inside), sigma)
+
+    def _match_raycast(
+        self, hx: np.ndarray, hy: np.ndarray, xp: np.ndarray, S: np.ndarray, widen: int
+    ) -> _Match:
+        """:meth:`match_in_window` against histograms ray-cast at xp (``tracking_reference: raycast``)."""
+        g = self.cfg.gating
+        imm_cfg = self.cfg.imm
         gx, gy = gate_half_cells(
             S,
             gate_chi2=g.gate_chi2,
@@ -184,33 +228,21 @@ class _Localizer:
             min_cells=g.min_gate_cells,
             max_cells=g.max_gate_cells,
         )
-        # a redraw (soft gating) widens the box, never past the cube P of max_gate_cells
         gx, gy = min(gx * widen, g.max_gate_cells), min(gy * widen, g.max_gate_cells)
-        if self.cfg.match.tracking_reference == TrackingReference.raycast:
-            pad = min(max(gx, gy), self.pad)
-            gx, gy = min(gx, pad), min(gy, pad)
-            ref_hx, ref_hy = expected_histograms(self.hmap, float(xp[0]), float(xp[1]), n=self.n, pad=pad)
-            ref_hx = (ref_hx * self.w[None, :, None]).astype(np.int16)
-            ref_hy = (ref_hy * self.w[None, :, None]).astype(np.int16)
-            node, origin, off = 0, xp, np.zeros(2)
-        else:
-            node = self.hmap.nearest_node(float(xp[0]), float(xp[1]))
-            if node < 0:
-                return None
-            pad = self.pad
-            ref_hx, ref_hy = self.node_hx, self.node_hy
-            origin = self.hmap.node_xy_m[node]
-            off = (xp - origin) / self.res
-        imm_cfg = self.cfg.imm
-        # per axis: best shift [cells from the node], M*, M at the prediction, Laplace std [m]
+        pad = min(max(gx, gy), self.pad)
+        gx, gy = min(gx, pad), min(gy, pad)
+        ref_hx, ref_hy = expected_histograms(self.hmap, float(xp[0]), float(xp[1]), n=self.n, pad=pad)
+        ref_hx = (ref_hx * self.w[None, :, None]).astype(np.int16)
+        ref_hy = (ref_hy * self.w[None, :, None]).astype(np.int16)
+        # per axis: best shift [cells from xp], M*, M at the prediction, Laplace std [m]
         res = node_match(
             ref_hx,
             ref_hy,
-            node,
+            0,
             hx,
             hy,
             pad=pad,
-            center_cells=(int(round(float(off[0]))), int(round(float(off[1])))),
+            center_cells=(0, 0),
             half_cells=(gx, gy),
             subcell=self.cfg.match.subcell,
             kappa=self.kappa,
@@ -218,7 +250,7 @@ class _Localizer:
             sigma_min_m=imm_cfg.measurement_sigma_m,
             sigma_max_m=imm_cfg.measurement_sigma_max_m,
         )
-        zs = origin + res[:, 0] * self.res
+        zs = xp + res[:, 0] * self.res
         sigma = res[:, 3] if imm_cfg.laplace_noise else np.full(2, imm_cfg.measurement_sigma_m)
         scale2 = self.scale**2
         inside = inside_gate(zs, xp, S, gate_chi2=g.gate_chi2 * widen * widen)
@@ -229,12 +261,24 @@ class _Localizer:
     def global_step(self, hx: np.ndarray, hy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 1-2 at every node over +-global_shift cells: best positions (N, 2) and log-likelihoods (N,)."""
         gs = self.cfg.match.global_shift_cells
-        sx = match_all_nodes(self.node_hx, hx, pad=self.pad, max_shift=gs)
-        sy = match_all_nodes(self.node_hy, hy, pad=self.pad, max_shift=gs)
-        bx, ix = best_shift(sx, subcell=self.cfg.match.subcell)
-        by, iy = best_shift(sy, subcell=self.cfg.match.subcell)
-        xy = self.hmap.node_xy_m + np.stack([ix - gs, iy - gs], axis=1) * self.res
-        score = np.maximum(bx * by * self.scale**2, 1e-12)
+        if not 0 <= gs <= self.pad:
+            raise ValueError(f"match.global_shift_cells must be in [0, pad={self.pad}], got {gs}")
+        xy = np.empty((self.hmap.n_nodes, 2))
+        score = np.empty(self.hmap.n_nodes)
+        global_match(
+            self.node_hx,
+            self.node_hy,
+            hx,
+            hy,
+            self.pad,
+            gs,
+            self.cfg.match.subcell,
+            self.hmap.node_xy_m,
+            self.res,
+            self.scale**2,
+            xy,
+            score,
+        )
         return xy, self.kappa * np.log(score)
 
     # ------------------------------------------------------------------------------ one update
@@ -246,8 +290,7 @@ class _Localizer:
         hyps = self.hyps
         log_l = np.zeros(0)
         if len(hyps):
-            mixed, c = imm.mix(hyps.state, self.trans)
-            pred = imm.predict(mixed, u, self.q_floor + self.q_per_m * dist_m)
+            pred, c = imm.mix_predict(hyps.state, self.trans, u, self.q_floor + self.q_per_m * dist_m)
             if not have_data:
                 hyps.state = imm.ImmState(pred.x, pred.P, c)
                 if self.challenger_xy is not None:  # the alternative moves with the robot too
@@ -421,7 +464,23 @@ def localize_inputs(
     sensor_odom = _sensor_poses_odom(inputs, odom)
     rng = inputs.reading_range_m.copy()
     echo = np.isfinite(rng) & (rng > 0) & (rng < inputs.reading_range_max_m * 0.999)
-    rng_used = np.where(echo, rng, lg.no_echo_free_m)
+    rng_used = np.ascontiguousarray(np.where(echo, rng, lg.no_echo_free_m), dtype=np.float64)
+    echo = np.ascontiguousarray(echo, dtype=np.bool_)
+    sensor_odom = np.ascontiguousarray(sensor_odom, dtype=np.float64)
+    half_angle = np.ascontiguousarray(inputs.reading_half_angle_rad, dtype=np.float64)
+    range_max = np.ascontiguousarray(inputs.reading_range_max_m, dtype=np.float64)
+    # the inverse sensor model's settings, in the order step_kernels.observe takes them
+    grid_args = (
+        int(lg.size_cells),
+        float(lg.resolution_m),
+        0.5 * float(lg.arc_thickness_m),
+        float(lg.logodds_occupied),
+        float(lg.logodds_free),
+        float(lg.occupied_threshold),
+        float(lg.free_threshold),
+    )
+    if lg.size_cells <= 0 or lg.size_cells % 2 or lg.resolution_m <= 0:
+        raise ValueError("local_grid.size_cells must be even and > 0, resolution_m > 0")
     t_read = inputs.reading_t_ns
     window = lg.window_readings_laser if inputs.reading_is_laser.any() else lg.window_readings
     period_ns = int(round(cfg.update_period_s * 1e9))
@@ -438,6 +497,11 @@ def localize_inputs(
     theta_hat = float(compass0) if compass0 is not None else float(prev_odo[2])
     theta_var = math.radians(10.0) ** 2
     alpha = 2.0 * math.pi / oc.sectors
+    max_shift_sectors = int(math.floor(math.radians(oc.max_shift_deg) / alpha))
+    want_polar = oc.method == OrientationMethod.ovt
+    no_polar = np.empty(0)
+    tables = OvtTables(lg.size_cells, lg.resolution_m, oc.sectors)
+    ovt_tables = (tables.d, tables.k0, tables.k1)
 
     # outputs
     pose = np.zeros((n_upd, 3))
@@ -490,7 +554,6 @@ def localize_inputs(
         theta_var += (oc.sigma_per_rad * abs(dth)) ** 2 + (oc.sigma_per_m * dist) ** 2
         loc.travel_since_global_m += dist
 
-        sel = slice(int(win_lo[k]), int(win_hi[k]))
         have_data = bool(have_data_upd[k])
         compass: float | None = None if compass_upd is None else float(compass_upd[k])  # type: ignore[index]
         compass_ok = False
@@ -507,92 +570,63 @@ def localize_inputs(
             theta_bar = orientation_update(theta_used, theta_bar, oc.k)
 
         # the readings placed along theta_used: the local grid and the map's expected grid share them
-        placed_used = place_readings(
-            reading_sensor_odom=sensor_odom[sel], robot_odom=odo, heading_rad=theta_used
-        )
-
-        def grid_at(
-            heading: float,
-            sel: slice = sel,
-            odo: np.ndarray = odo,
-            placed: tuple[np.ndarray, np.ndarray, np.ndarray] = placed_used,
-            heading_placed: float = theta_used,
-        ) -> np.ndarray:
-            x, y, yaw = (
-                placed
-                if heading == heading_placed
-                else place_readings(reading_sensor_odom=sensor_odom[sel], robot_odom=odo, heading_rad=heading)
-            )
-            return build_local_grid(
-                sensor_x_m=x,
-                sensor_y_m=y,
-                sensor_yaw_rad=yaw,
-                range_m=rng_used[sel],
-                half_angle_rad=inputs.reading_half_angle_rad[sel],
-                occupied_arc=echo[sel],
-                size_cells=lg.size_cells,
-                resolution_m=lg.resolution_m,
-                arc_thickness_m=lg.arc_thickness_m,
-                logodds_occupied=lg.logodds_occupied,
-                logodds_free=lg.logodds_free,
-                occupied_threshold=lg.occupied_threshold,
-                free_threshold=lg.free_threshold,
-            )
-
-        states = grid_at(theta_used) if have_data else None
+        lo_k, hi_k = int(win_lo[k]), int(win_hi[k])
+        states: np.ndarray | None = None
         polar_thr: np.ndarray | None = None
+        n_occ = 0
+        if have_data:
+            placed = np.empty((3, hi_k - lo_k))
+            states = np.empty((lg.size_cells, lg.size_cells), dtype=np.int8)
+            polar_thr = np.empty(oc.sectors) if want_polar else None
+            n_occ = observe(
+                sensor_odom[lo_k:hi_k],
+                odo,
+                theta_used,
+                rng_used[lo_k:hi_k],
+                half_angle[lo_k:hi_k],
+                echo[lo_k:hi_k],
+                *grid_args,
+                *ovt_tables,
+                oc.mean_threshold,
+                want_polar,
+                placed,
+                states,
+                polar_thr if polar_thr is not None else no_polar,
+            )
         # ---- orientation (§3)
         if oc.method == OrientationMethod.compass and compass is not None:
             theta_hat = float(compass)
             theta_var = math.radians(oc.theta_m_sigma_deg) ** 2
-        elif oc.method == OrientationMethod.ovt and states is not None:
-            polar, n_occ = ovt_polar_histogram(states, resolution_m=lg.resolution_m, sectors=oc.sectors)
-            polar_thr = mean_threshold(polar) if oc.mean_threshold else polar
-            ref = None
+        elif oc.method == OrientationMethod.ovt and states is not None and polar_thr is not None:
+            ref: np.ndarray | None = None
+            ref_sectors = 0
             if oc.reference == PolarReference.map and loc.mode == MODE_TRACKING and len(loc.hyps):
                 # the local grid the map predicts for the same readings, seen from the estimated pose
                 bxy, _ = loc.hyps.state.combined()
-                x, y, yaw = placed_used
-                exp_r = expected_ranges(
-                    hmap,
-                    x_m=x + bxy[0, 0],
-                    y_m=y + bxy[0, 1],
-                    yaw_rad=yaw,
-                    half_angle_rad=inputs.reading_half_angle_rad[sel],
-                    n_sub=oc.cone_rays,
-                    range_max_m=float(inputs.reading_range_max_m[sel].max()),
-                )
-                exp_echo = np.isfinite(exp_r) & (exp_r < inputs.reading_range_max_m[sel] * 0.999)
-                exp_states = build_local_grid(
-                    sensor_x_m=x,
-                    sensor_y_m=y,
-                    sensor_yaw_rad=yaw,
-                    range_m=np.where(exp_echo, exp_r, 0.0),
-                    half_angle_rad=inputs.reading_half_angle_rad[sel],
-                    occupied_arc=exp_echo,
-                    size_cells=lg.size_cells,
-                    resolution_m=lg.resolution_m,
-                    arc_thickness_m=lg.arc_thickness_m,
-                    logodds_occupied=lg.logodds_occupied,
-                    logodds_free=lg.logodds_free,
-                    occupied_threshold=lg.occupied_threshold,
-                    free_threshold=lg.free_threshold,
-                )
-                ref_polar, _ = ovt_polar_histogram(
-                    exp_states, resolution_m=lg.resolution_m, sectors=oc.sectors
-                )
-                ref = mean_threshold(ref_polar) if oc.mean_threshold else ref_polar
-            elif oc.reference == PolarReference.previous:
-                ref = loc.prev_polar
-            theta_new = theta_bar
-            if ref is not None and n_occ >= oc.min_occupied_cells and np.count_nonzero(ref) >= 3:
-                theta_m, _chi = matching_orientation(
-                    polar_thr,
+                ref = np.empty(oc.sectors)
+                ref_sectors = map_reference_polar(
+                    hmap.occupancy,
+                    hmap.origin_x_m,
+                    hmap.origin_y_m,
+                    hmap.params.resolution_m,
+                    placed,
+                    float(bxy[0, 0]),
+                    float(bxy[0, 1]),
+                    half_angle[lo_k:hi_k],
+                    range_max[lo_k:hi_k],
+                    oc.cone_rays,
+                    *grid_args,
+                    *ovt_tables,
+                    oc.mean_threshold,
                     ref,
-                    theta_used_rad=theta_used,
-                    theta_pred_rad=theta_bar,
-                    max_shift_deg=oc.max_shift_deg,
-                    tie_tolerance=oc.tie_tolerance,
+                )
+            elif oc.reference == PolarReference.previous and loc.prev_polar is not None:
+                ref = loc.prev_polar
+                ref_sectors = int(np.count_nonzero(ref))
+            theta_new = theta_bar
+            if ref is not None and n_occ >= oc.min_occupied_cells and ref_sectors >= 3:
+                theta_m = step_matching_orientation(
+                    polar_thr, ref, theta_used, theta_bar, max_shift_sectors, oc.tie_tolerance
                 )
                 theta_new = orientation_update(theta_m, theta_bar, oc.k)  # eq. 8
                 theta_var = oc.k**2 * theta_var + (1 - oc.k) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
@@ -600,7 +634,22 @@ def localize_inputs(
             if oc.reference == PolarReference.previous:
                 loc.prev_polar = np.roll(polar_thr, -int(round(_wrap(theta_used - theta_hat) / alpha)))
             if not compass_ok and abs(_wrap(theta_hat - theta_used)) >= math.radians(oc.rebuild_grid_deg):
-                states = grid_at(theta_hat)
+                # the grid again, along the corrected heading (the polar histogram is not needed again)
+                observe(
+                    sensor_odom[lo_k:hi_k],
+                    odo,
+                    theta_hat,
+                    rng_used[lo_k:hi_k],
+                    half_angle[lo_k:hi_k],
+                    echo[lo_k:hi_k],
+                    *grid_args,
+                    *ovt_tables,
+                    oc.mean_threshold,
+                    False,
+                    np.empty((3, hi_k - lo_k)),
+                    states,
+                    no_polar,
+                )
         else:
             theta_hat = theta_bar
         if loc.heading_lost:
@@ -634,9 +683,9 @@ def localize_inputs(
 
         # ---- position (§2, §4)
         if states is not None:
-            hx, hy = xy_histograms(states)
-            hx *= loc.w[None, :]
-            hy *= loc.w[None, :]
+            hx = np.empty((lg.size_cells, 3), dtype=np.int32)
+            hy = np.empty((lg.size_cells, 3), dtype=np.int32)
+            weighted_histograms(states, loc.w, hx, hy)
         else:
             hx = hy = np.zeros((lg.size_cells, 3), dtype=np.int32)
         loc.position_update(hx, hy, u, dist, have_data)

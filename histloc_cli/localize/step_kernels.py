@@ -1,0 +1,415 @@
+"""Per-update drivers: the stage kernels of one update step chained in one compiled call.
+
+An update (see :mod:`pipeline`) used to cross from Python into numba a dozen times for the local grid,
+the polar histograms, the map's expected grid and the orientation match, and as many times again for each
+hypothesis's windowed match; the argument checks and conversions of those crossings cost about as much
+as the kernels themselves (``bench/bench_localize.py``, measured before and after). These drivers call the
+very same kernels (:mod:`local_grid`, :mod:`ovt`, :mod:`hybrid_map`, :mod:`histograms`) in the same order
+with the same floating-point operations, so the estimates are bit-identical to the step-by-step path;
+the tests compare each driver with the step-by-step Python calls on many random inputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from histloc_cli.jit import njit
+from histloc_cli.localize.histograms import (
+    INT16_MAX,
+    _best_shift,
+    _match_all_serial,
+    _match_all_serial16,
+    _node_match,
+    _xy_histograms,
+)
+from histloc_cli.localize.hybrid_map import _cast_cones
+from histloc_cli.localize.local_grid import _accumulate_cones, _classify
+from histloc_cli.localize.ovt import _mean_threshold, _ovt_polar_from_tables
+
+
+@njit
+def _place(
+    sensor_odom: np.ndarray,
+    robot_odom: np.ndarray,
+    heading: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    yaw: np.ndarray,
+) -> None:
+    """:func:`local_grid.place_readings` into x, y, yaw (K,): readings relative to the robot, map axes."""
+    rot = heading - robot_odom[2]
+    c = math.cos(rot)
+    s = math.sin(rot)
+    for k in range(sensor_odom.shape[0]):
+        dx = sensor_odom[k, 0] - robot_odom[0]
+        dy = sensor_odom[k, 1] - robot_odom[1]
+        x[k] = c * dx - s * dy
+        y[k] = s * dx + c * dy
+        yaw[k] = sensor_odom[k, 2] + rot
+
+
+@njit
+def observe(
+    sensor_odom: np.ndarray,
+    robot_odom: np.ndarray,
+    heading: float,
+    range_m: np.ndarray,
+    half_angle_rad: np.ndarray,
+    occupied_arc: np.ndarray,
+    n: int,
+    res_m: float,
+    arc_half_m: float,
+    logodds_occupied: float,
+    logodds_free: float,
+    occupied_threshold: float,
+    free_threshold: float,
+    ovt_d: np.ndarray,
+    ovt_k0: np.ndarray,
+    ovt_k1: np.ndarray,
+    threshold: bool,
+    want_polar: bool,
+    placed: np.ndarray,
+    states: np.ndarray,
+    polar: np.ndarray,
+) -> int:
+    """The local grid of a window of readings built along ``heading`` and its OVT polar histogram.
+
+    ``sensor_odom`` float64 (K, 3) are the readings' sensor poses in frame odom, ``robot_odom`` (3,) the
+    robot's odometry pose now; per-reading arrays (K,). Fills ``placed`` float64 (3, K) (x, y, yaw of each
+    reading relative to the robot, :func:`local_grid.place_readings`), ``states`` int8 (n, n)
+    (:func:`local_grid.build_local_grid`) and ``polar`` float64 (sectors,) (eq. 3-5 with the cell
+    footprint from the tables of :class:`ovt.OvtTables`, then the mean threshold of §3.2 when
+    ``threshold``; only when ``want_polar``). Returns the occupied cell count (0 without the polar).
+    """
+    _place(sensor_odom, robot_odom, heading, placed[0], placed[1], placed[2])
+    logodds = np.zeros((n, n), dtype=np.float64)
+    _accumulate_cones(
+        placed[0],
+        placed[1],
+        placed[2],
+        range_m,
+        half_angle_rad,
+        occupied_arc,
+        n,
+        res_m,
+        arc_half_m,
+        logodds_occupied,
+        logodds_free,
+        logodds,
+    )
+    _classify(logodds, occupied_threshold, free_threshold, states)
+    if not want_polar:
+        return 0
+    raw = np.empty(polar.shape[0], dtype=np.float64)
+    count = _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, polar.shape[0], raw)
+    if threshold:
+        _mean_threshold(raw, polar)
+    else:
+        polar[:] = raw
+    return count
+
+
+@njit
+def map_reference_polar(
+    occ: np.ndarray,
+    origin_x_m: float,
+    origin_y_m: float,
+    map_res_m: float,
+    placed: np.ndarray,
+    est_x_m: float,
+    est_y_m: float,
+    half_angle_rad: np.ndarray,
+    range_max_m: np.ndarray,
+    n_sub: int,
+    n: int,
+    res_m: float,
+    arc_half_m: float,
+    logodds_occupied: float,
+    logodds_free: float,
+    occupied_threshold: float,
+    free_threshold: float,
+    ovt_d: np.ndarray,
+    ovt_k0: np.ndarray,
+    ovt_k1: np.ndarray,
+    threshold: bool,
+    polar: np.ndarray,
+) -> int:
+    """The polar histogram the map predicts for the same readings seen from the estimate (est_x, est_y).
+
+    Each reading's cone (``placed`` float64 (3, K) from :func:`observe`) is cast in the map
+    (:func:`hybrid_map.expected_ranges`, ``n_sub`` rays, up to the window's largest maximum range), a cone
+    whose expected range is below 0.999 of its own maximum range is an echo, and the resulting readings
+    build a local grid and its polar histogram as in :func:`observe`. Fills ``polar`` float64 (sectors,);
+    returns its number of non-zero sectors.
+    """
+    k_n = placed.shape[1]
+    px = np.empty(k_n, dtype=np.float64)
+    py = np.empty(k_n, dtype=np.float64)
+    r_max = -math.inf
+    for k in range(k_n):
+        px[k] = (placed[0, k] + est_x_m - origin_x_m) / map_res_m
+        py[k] = (placed[1, k] + est_y_m - origin_y_m) / map_res_m
+        if range_max_m[k] > r_max:
+            r_max = range_max_m[k]
+    exp_r = np.empty(k_n, dtype=np.float64)
+    _cast_cones(occ, px, py, placed[2], half_angle_rad, n_sub, r_max / map_res_m, exp_r)
+    echo = np.empty(k_n, dtype=np.bool_)
+    rng = np.empty(k_n, dtype=np.float64)
+    for k in range(k_n):
+        r = exp_r[k] * map_res_m
+        echo[k] = math.isfinite(r) and r < range_max_m[k] * 0.999
+        rng[k] = r if echo[k] else 0.0
+    logodds = np.zeros((n, n), dtype=np.float64)
+    _accumulate_cones(
+        placed[0],
+        placed[1],
+        placed[2],
+        rng,
+        half_angle_rad,
+        echo,
+        n,
+        res_m,
+        arc_half_m,
+        logodds_occupied,
+        logodds_free,
+        logodds,
+    )
+    states = np.empty((n, n), dtype=np.int8)
+    _classify(logodds, occupied_threshold, free_threshold, states)
+    sectors = polar.shape[0]
+    raw = np.empty(sectors, dtype=np.float64)
+    _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, sectors, raw)
+    if threshold:
+        _mean_threshold(raw, polar)
+    else:
+        polar[:] = raw
+    nonzero = 0
+    for i in range(sectors):
+        if polar[i] != 0.0:
+            nonzero += 1
+    return nonzero
+
+
+@njit
+def _wrap(a: float) -> float:
+    """Angle [rad] wrapped to [-pi, pi) (as :func:`ovt.wrap_angle`)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit
+def matching_orientation(
+    current: np.ndarray,
+    reference: np.ndarray,
+    theta_used_rad: float,
+    theta_pred_rad: float,
+    max_shift: int,
+    tie_tolerance: float,
+) -> float:
+    """:func:`ovt.matching_orientation` in one call: Theta_M [rad] over shifts ``-max_shift..max_shift``."""
+    n = current.shape[0]
+    alpha = 2.0 * math.pi / n
+    m2 = 2 * max_shift + 1
+    chi = np.empty(m2, dtype=np.float64)
+    lo = math.inf
+    for i in range(m2):
+        s = (i - max_shift) % n
+        acc = 0.0
+        for b in range(n):
+            j = b + s  # s in [0, n): (b + s) mod n without a division
+            h = current[j - n if j >= n else j]
+            g = reference[b]
+            tot = h + g
+            if tot == 0.0:
+                continue
+            diff = h - g
+            acc += diff * diff / tot
+        chi[i] = acc
+        if acc < lo:
+            lo = acc
+    limit = lo + tie_tolerance * max(abs(lo), 1e-12)
+    best = math.inf
+    theta_m = theta_used_rad
+    for i in range(m2):
+        if chi[i] <= limit:
+            cand = theta_used_rad - float(i - max_shift) * alpha
+            d = abs(_wrap(cand - theta_pred_rad))
+            if d < best:
+                best = d
+                theta_m = cand
+    return _wrap(theta_m)
+
+
+@njit
+def weighted_histograms(states: np.ndarray, w: np.ndarray, hx: np.ndarray, hy: np.ndarray) -> None:
+    """x/y histograms of ``states`` (:func:`histograms.xy_histograms`) times the channel weights w (3,)."""
+    _xy_histograms(states, hx, hy)
+    for j in range(hx.shape[0]):
+        for ch in range(3):
+            hx[j, ch] *= w[ch]
+    for j in range(hy.shape[0]):
+        for ch in range(3):
+            hy[j, ch] *= w[ch]
+
+
+@njit
+def nearest_node(
+    lattice_index: np.ndarray,
+    node_xy_m: np.ndarray,
+    ox: float,
+    oy: float,
+    spacing_m: float,
+    x_m: float,
+    y_m: float,
+) -> int:
+    """:meth:`hybrid_map.HybridMap.nearest_node` (the lattice searched outwards up to 3 rings); -1: none."""
+    ci = int(np.rint((x_m - ox) / spacing_m))
+    ri = int(np.rint((y_m - oy) / spacing_m))
+    lh, lw = lattice_index.shape
+    if 0 <= ri < lh and 0 <= ci < lw:
+        node0 = lattice_index[ri, ci]
+        if node0 >= 0:
+            return int(node0)
+    best = -1
+    best_d2 = math.inf
+    for radius in range(0, 4):
+        for r in range(ri - radius, ri + radius + 1):
+            for c in range(ci - radius, ci + radius + 1):
+                if max(abs(r - ri), abs(c - ci)) != radius or not (0 <= r < lh and 0 <= c < lw):
+                    continue
+                node = lattice_index[r, c]
+                if node < 0:
+                    continue
+                d2 = (node_xy_m[node, 0] - x_m) ** 2 + (node_xy_m[node, 1] - y_m) ** 2
+                if d2 < best_d2:
+                    best, best_d2 = int(node), d2
+        if best >= 0:
+            return best
+    return best
+
+
+@njit
+def window_match(
+    node_hx: np.ndarray,
+    node_hy: np.ndarray,
+    lattice_index: np.ndarray,
+    node_xy_m: np.ndarray,
+    lattice_ox: float,
+    lattice_oy: float,
+    spacing_m: float,
+    hx: np.ndarray,
+    hy: np.ndarray,
+    xp: np.ndarray,
+    S: np.ndarray,
+    widen: int,
+    pad: int,
+    res_m: float,
+    gate_chi2: float,
+    min_cells: int,
+    max_cells: int,
+    subcell: bool,
+    kappa: float,
+    sigma_min_m: float,
+    sigma_max_m: float,
+    scale2: float,
+    out: np.ndarray,
+) -> bool:
+    """The windowed match of one hypothesis (``pipeline._Localizer.match_in_window``, node reference).
+
+    The validation box of innovation covariance S (2, 2) around the prediction xp (2,) (gating.py),
+    widened ``widen`` times but never past ``max_cells``, is searched at the node nearest xp (eq. 1).
+    Fills out float64 (6,): matched position x, y [m], score, score at the prediction, std x, y [m];
+    returns whether the match lies inside the (widened) validation ellipse. Returns False with out[0] =
+    nan when no node is near xp.
+    """
+    gx = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[0, 0], 0.0)) / res_m), min_cells), max_cells))
+    gy = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[1, 1], 0.0)) / res_m), min_cells), max_cells))
+    gx = min(gx * widen, max_cells)
+    gy = min(gy * widen, max_cells)
+    node = nearest_node(lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, xp[0], xp[1])
+    if node < 0:
+        out[0] = math.nan
+        return False
+    ox = node_xy_m[node, 0]
+    oy = node_xy_m[node, 1]
+    cx = int(np.rint((xp[0] - ox) / res_m))
+    cy = int(np.rint((xp[1] - oy) / res_m))
+    res = np.empty((2, 4), dtype=np.float64)
+    _node_match(
+        node_hx,
+        node_hy,
+        node,
+        hx,
+        hy,
+        pad,
+        cx,
+        cy,
+        gx,
+        gy,
+        subcell,
+        kappa,
+        res_m,
+        sigma_min_m,
+        sigma_max_m,
+        res,
+    )
+    zx = ox + res[0, 0] * res_m
+    zy = oy + res[1, 0] * res_m
+    out[0] = zx
+    out[1] = zy
+    out[2] = res[0, 1] * res[1, 1] * scale2
+    out[3] = res[0, 2] * res[1, 2] * scale2
+    out[4] = res[0, 3]
+    out[5] = res[1, 3]
+    # gating.inside_gate with gate_chi2 * widen^2
+    nx = zx - xp[0]
+    ny = zy - xp[1]
+    s00, s01, s10, s11 = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
+    det = s00 * s11 - s01 * s10
+    d2 = (nx * (s11 * nx - s01 * ny) + ny * (s00 * ny - s10 * nx)) / det
+    return d2 <= gate_chi2 * widen * widen
+
+
+@njit
+def global_match(
+    node_hx: np.ndarray,
+    node_hy: np.ndarray,
+    hx: np.ndarray,
+    hy: np.ndarray,
+    pad: int,
+    max_shift: int,
+    subcell: bool,
+    node_xy_m: np.ndarray,
+    res_m: float,
+    scale2: float,
+    xy_out: np.ndarray,
+    score_out: np.ndarray,
+) -> None:
+    """The global step's eq. 1 at every node over +-max_shift cells on both axes (``pipeline`` global_step).
+
+    Per axis :func:`histograms.match_all_nodes` (in int16 where the current histogram's sum cannot
+    overflow it) and :func:`histograms.best_shift`; fills the best position of every node xy_out float64
+    (N, 2) [m] and its score SCALE^2 M_x* M_y* floored at 1e-12, score_out float64 (N,).
+    """
+    n_nodes = node_xy_m.shape[0]
+    n_s = 2 * max_shift + 1
+    scores = np.empty((n_s, n_nodes), dtype=np.int32)
+    best = np.empty((2, n_nodes), dtype=np.float64)
+    pos = np.empty((2, n_nodes), dtype=np.float64)
+    for axis in range(2):
+        node_h = node_hx if axis == 0 else node_hy
+        cur = hx if axis == 0 else hy
+        total = 0
+        for j in range(cur.shape[0]):
+            for ch in range(3):
+                total += cur[j, ch]
+        if total <= INT16_MAX:
+            _match_all_serial16(node_h, cur, pad, max_shift, scores)
+        else:
+            _match_all_serial(node_h, cur, pad, max_shift, scores)
+        _best_shift(scores, subcell, best[axis], pos[axis])
+    for m in range(n_nodes):
+        xy_out[m, 0] = node_xy_m[m, 0] + (pos[0, m] - max_shift) * res_m
+        xy_out[m, 1] = node_xy_m[m, 1] + (pos[1, m] - max_shift) * res_m
+        score_out[m] = max(best[0, m] * best[1, m] * scale2, 1e-12)

@@ -1,0 +1,299 @@
+"""The per-update drivers (localize/step_kernels.py, imm.mix_predict, the OVT tables) against the
+step-by-step calls they replace, on random inputs: the results must be bit-identical, because the
+replay's estimates are (the step-by-step calls are themselves tested against naive twins in
+test_loc_kernels.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from histloc_cli.localize import gating, histograms, imm, local_grid, ovt, step_kernels
+from histloc_cli.localize.hybrid_map import HybridMap, HybridMapParams, build_hybrid_map_from_params
+from histloc_cli.maps import GridMap
+
+N_CASES = 200
+GRID = dict(
+    arc_thickness_m=0.1, logodds_occupied=0.9, logodds_free=0.4, occupied_threshold=0.5, free_threshold=0.3
+)
+
+
+def _grid_args(n: int, res: float) -> tuple[int, float, float, float, float, float, float]:
+    g = GRID
+    return (n, res, 0.5 * g["arc_thickness_m"], g["logodds_occupied"], g["logodds_free"],
+            g["occupied_threshold"], g["free_threshold"])  # fmt: skip
+
+
+def _random_window(gen: np.random.Generator, k: int, n: int, res: float) -> dict[str, np.ndarray]:
+    laser = gen.random() < 0.3
+    return {
+        "sensor_odom": np.column_stack(
+            [gen.uniform(-3, 3, k), gen.uniform(-3, 3, k), gen.uniform(-math.pi, math.pi, k)]
+        ),
+        "robot": np.array([gen.uniform(-3, 3), gen.uniform(-3, 3), gen.uniform(-4, 4)]),
+        "range": np.where(gen.random(k) < 0.1, 0.0, gen.uniform(0.05, 0.6 * n * res, k)),
+        "half": np.full(k, 0.002) if laser else gen.uniform(0.05, 0.3, k),
+        "echo": gen.random(k) < 0.8,
+        "range_max": np.full(k, float(gen.choice([3.0, 5.0]))),
+    }
+
+
+def _step_by_step_grid(w: dict[str, np.ndarray], heading: float, n: int, res: float) -> tuple:
+    x, y, yaw = local_grid.place_readings(reading_sensor_odom=w["sensor_odom"], robot_odom=w["robot"],
+                                          heading_rad=heading)  # fmt: skip
+    states = local_grid.build_local_grid(
+        sensor_x_m=x, sensor_y_m=y, sensor_yaw_rad=yaw, range_m=w["range"], half_angle_rad=w["half"],
+        occupied_arc=w["echo"], size_cells=n, resolution_m=res, **GRID,
+    )  # fmt: skip
+    return (x, y, yaw), states
+
+
+@pytest.mark.parametrize("threshold", [True, False])
+def test_observe_equals_place_build_polar(threshold: bool) -> None:
+    gen = np.random.default_rng(101)
+    for _ in range(N_CASES):
+        n = int(gen.choice([20, 40, 60]))
+        res = float(gen.choice([0.05, 0.1]))
+        sectors = int(gen.choice([36, 90, 360]))
+        k = int(gen.integers(1, 30))
+        w = _random_window(gen, k, n, res)
+        heading = float(gen.uniform(-math.pi, math.pi))
+        (x, y, yaw), want_states = _step_by_step_grid(w, heading, n, res)
+        raw, want_count = ovt.ovt_polar_histogram(want_states, resolution_m=res, sectors=sectors)
+        want_polar = ovt.mean_threshold(raw) if threshold else raw
+        tables = ovt.OvtTables(n, res, sectors)
+        placed = np.empty((3, k))
+        states = np.empty((n, n), dtype=np.int8)
+        polar = np.empty(sectors)
+        count = step_kernels.observe(
+            w["sensor_odom"], w["robot"], heading, w["range"], w["half"], w["echo"], *_grid_args(n, res),
+            tables.d, tables.k0, tables.k1, threshold, True, placed, states, polar,
+        )  # fmt: skip
+        np.testing.assert_array_equal(placed, np.stack([x, y, yaw]))
+        np.testing.assert_array_equal(states, want_states)
+        np.testing.assert_array_equal(polar, want_polar)
+        assert count == want_count
+
+
+def test_ovt_tables_give_the_direct_polar() -> None:
+    gen = np.random.default_rng(102)
+    for footprint in (True, False):
+        for _ in range(N_CASES // 2):
+            n = int(gen.choice([10, 30, 60]))
+            res = float(gen.choice([0.05, 0.1, 0.2]))
+            sectors = int(gen.choice([36, 72, 360, 720]))
+            states = gen.choice(np.array([100, 0, -1], dtype=np.int8), size=(n, n), p=[0.1, 0.6, 0.3])
+            want, want_count = ovt.ovt_polar_histogram(states, resolution_m=res, sectors=sectors,
+                                                       footprint=footprint)  # fmt: skip
+            t = ovt.OvtTables(n, res, sectors, footprint)
+            got = np.empty(sectors)
+            count = ovt._ovt_polar_from_tables(states, t.d, t.k0, t.k1, sectors, got)
+            np.testing.assert_array_equal(got, want)
+            assert count == want_count
+
+
+def _random_world(gen: np.random.Generator) -> GridMap:
+    occ = np.zeros((int(gen.integers(60, 120)), int(gen.integers(60, 120))), dtype=np.int8)
+    occ[0, :] = occ[-1, :] = 100
+    occ[:, 0] = occ[:, -1] = 100
+    for _ in range(int(gen.integers(2, 12))):
+        r, c = int(gen.integers(0, occ.shape[0])), int(gen.integers(0, occ.shape[1]))
+        occ[r : r + int(gen.integers(1, 15)), c : c + int(gen.integers(1, 15))] = 100
+    return GridMap(occ, 0.1, float(gen.uniform(-3, 3)), float(gen.uniform(-3, 3)))
+
+
+def _small_hybrid_map(gen: np.random.Generator, n: int = 20, pad: int = 6) -> HybridMap:
+    params = HybridMapParams(resolution_m=0.1, size_cells=n, pad_cells=pad, node_spacing_m=0.4,
+                             node_clearance_m=0.2, visibility_rays=90, range_max_m=3.0)  # fmt: skip
+    return build_hybrid_map_from_params(_random_world(gen), params, use_cache=False)
+
+
+def test_map_reference_polar_equals_expected_ranges_and_grid() -> None:
+    gen = np.random.default_rng(103)
+    for case in range(40):
+        hmap = _small_hybrid_map(gen)
+        n, res, sectors = 40, 0.1, 360
+        tables = ovt.OvtTables(n, res, sectors)
+        for _ in range(5):
+            k = int(gen.integers(1, 25))
+            w = _random_window(gen, k, n, res)
+            heading = float(gen.uniform(-math.pi, math.pi))
+            (x, y, yaw), _ = _step_by_step_grid(w, heading, n, res)
+            node = int(gen.integers(0, hmap.n_nodes))
+            est = hmap.node_xy_m[node] + gen.uniform(-0.3, 0.3, 2)
+            n_sub = int(gen.integers(1, 7))
+            exp_r = hybrid_expected(hmap, x + est[0], y + est[1], yaw, w["half"], n_sub, w["range_max"])
+            exp_echo = np.isfinite(exp_r) & (exp_r < w["range_max"] * 0.999)
+            exp_states = local_grid.build_local_grid(
+                sensor_x_m=x, sensor_y_m=y, sensor_yaw_rad=yaw, range_m=np.where(exp_echo, exp_r, 0.0),
+                half_angle_rad=w["half"], occupied_arc=exp_echo, size_cells=n, resolution_m=res, **GRID,
+            )  # fmt: skip
+            want = ovt.mean_threshold(
+                ovt.ovt_polar_histogram(exp_states, resolution_m=res, sectors=sectors)[0]
+            )
+            got = np.empty(sectors)
+            nz = step_kernels.map_reference_polar(
+                hmap.occupancy, hmap.origin_x_m, hmap.origin_y_m, hmap.params.resolution_m,
+                np.stack([x, y, yaw]), float(est[0]), float(est[1]), w["half"], w["range_max"], n_sub,
+                *_grid_args(n, res), tables.d, tables.k0, tables.k1, True, got,
+            )  # fmt: skip
+            np.testing.assert_array_equal(got, want)
+            assert nz == np.count_nonzero(want)
+        assert case >= 0
+
+
+def hybrid_expected(hmap: HybridMap, x, y, yaw, half, n_sub, range_max):  # type: ignore[no-untyped-def]
+    from histloc_cli.localize.hybrid_map import expected_ranges
+
+    return expected_ranges(hmap, x_m=x, y_m=y, yaw_rad=yaw, half_angle_rad=half, n_sub=n_sub,
+                           range_max_m=float(range_max.max()))  # fmt: skip
+
+
+def test_matching_orientation_equals_ovt() -> None:
+    gen = np.random.default_rng(104)
+    for case in range(N_CASES * 2):
+        sectors = int(gen.choice([36, 72, 360]))
+        cur = np.where(gen.random(sectors) < 0.5, 0.0, gen.uniform(0.1, 3.0, sectors))
+        ref = np.roll(cur, int(gen.integers(-5, 6))) if case % 2 else gen.uniform(0, 3, sectors)
+        if case % 7 == 0:
+            cur = np.round(cur)  # equal values: ties between shifts
+            ref = np.round(ref)
+        max_deg = float(gen.uniform(1, 30))
+        used, pred = float(gen.uniform(-4, 4)), float(gen.uniform(-4, 4))
+        tie = float(gen.choice([0.0, 1e-9, 0.05]))
+        want, _ = ovt.matching_orientation(cur, ref, theta_used_rad=used, theta_pred_rad=pred,
+                                           max_shift_deg=max_deg, tie_tolerance=tie)  # fmt: skip
+        m = int(math.floor(math.radians(max_deg) / (2 * math.pi / sectors)))
+        got = step_kernels.matching_orientation(cur, ref, used, pred, m, tie)
+        assert got == want
+
+
+def test_weighted_histograms_equal_xy_histograms_times_weights() -> None:
+    gen = np.random.default_rng(105)
+    for _ in range(N_CASES):
+        n = int(gen.integers(1, 40))
+        st = gen.choice(np.array([100, 0, -1], dtype=np.int8), size=(n, n))
+        w = gen.integers(0, 4, 3).astype(np.int32)
+        hx, hy = np.empty((n, 3), dtype=np.int32), np.empty((n, 3), dtype=np.int32)
+        step_kernels.weighted_histograms(st, w, hx, hy)
+        wx, wy = histograms.xy_histograms(st)
+        np.testing.assert_array_equal(hx, wx * w[None, :])
+        np.testing.assert_array_equal(hy, wy * w[None, :])
+
+
+def test_nearest_node_equals_hybrid_map_method() -> None:
+    gen = np.random.default_rng(106)
+    for _ in range(10):
+        hmap = _small_hybrid_map(gen)
+        lo = np.array([hmap.origin_x_m, hmap.origin_y_m]) - 1.0
+        hi = lo + np.array(hmap.occupancy.shape[::-1]) * hmap.params.resolution_m + 2.0
+        for x, y in gen.uniform(lo, hi, (300, 2)):
+            ox, oy = hmap.lattice_origin_m
+            got = step_kernels.nearest_node(
+                hmap.lattice_index, hmap.node_xy_m, ox, oy, hmap.params.node_spacing_m, x, y
+            )
+            assert got == hmap.nearest_node(float(x), float(y))
+
+
+def test_window_match_equals_gate_node_match_and_ellipse() -> None:
+    gen = np.random.default_rng(107)
+    n, pad, res = 20, 6, 0.1
+    for _ in range(10):
+        hmap = _small_hybrid_map(gen, n, pad)
+        w = np.array([1, 1, 0], dtype=np.int32)
+        node_hx = (hmap.hx * w[None, :, None]).astype(np.int16)
+        node_hy = (hmap.hy * w[None, :, None]).astype(np.int16)
+        for case in range(40):
+            hx = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
+            hy = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
+            xp = hmap.node_xy_m[int(gen.integers(0, hmap.n_nodes))] + gen.uniform(-0.5, 0.5, 2)
+            a = gen.normal(0, 0.15, (2, 2))
+            S = a @ a.T + 0.01 * np.eye(2)
+            widen = int(gen.integers(1, 4))
+            gate, kappa, subcell = float(gen.uniform(2, 12)), float(gen.uniform(1, 10)), bool(case % 2)
+            out = np.empty(6)
+            inside = step_kernels.window_match(
+                node_hx, node_hy, hmap.lattice_index, hmap.node_xy_m, hmap.lattice_origin_m[0],
+                hmap.lattice_origin_m[1], hmap.params.node_spacing_m, hx, hy, xp, S, widen, pad, res,
+                gate, 1, pad, subcell, kappa, 0.05, 1.0, 1e-4, out,
+            )  # fmt: skip
+            node = hmap.nearest_node(float(xp[0]), float(xp[1]))
+            if node < 0:
+                assert math.isnan(out[0]) and not inside
+                continue
+            gx, gy = gating.gate_half_cells(S, gate_chi2=gate, resolution_m=res, min_cells=1, max_cells=pad)
+            gx, gy = min(gx * widen, pad), min(gy * widen, pad)
+            off = (xp - hmap.node_xy_m[node]) / res
+            r = histograms.node_match(
+                node_hx, node_hy, node, hx, hy, pad=pad, center_cells=(round(off[0]), round(off[1])),
+                half_cells=(gx, gy), subcell=subcell, kappa=kappa, resolution_m=res, sigma_min_m=0.05,
+                sigma_max_m=1.0,
+            )  # fmt: skip
+            z = hmap.node_xy_m[node] + r[:, 0] * res
+            np.testing.assert_array_equal(out[:2], z)
+            assert out[2] == r[0, 1] * r[1, 1] * 1e-4 and out[3] == r[0, 2] * r[1, 2] * 1e-4
+            np.testing.assert_array_equal(out[4:], r[:, 3])
+            assert inside == gating.inside_gate(z, xp, S, gate_chi2=gate * widen * widen)
+
+
+def test_global_match_equals_match_all_nodes_and_best_shift() -> None:
+    gen = np.random.default_rng(108)
+    for case in range(60):
+        n, pad = int(gen.integers(4, 30)), int(gen.integers(1, 12))
+        nodes = int(gen.integers(1, 200))
+        gs = int(gen.integers(0, pad + 1))
+        big = case % 4 == 0  # sums past int16: the int32 kernel
+        hi = 3000 if big else 40
+        node_hx = gen.integers(0, min(hi, 32767), (n + 2 * pad, 3, nodes)).astype(np.int16)
+        node_hy = gen.integers(0, min(hi, 32767), (n + 2 * pad, 3, nodes)).astype(np.int16)
+        hx = gen.integers(0, hi, (n, 3)).astype(np.int32)
+        hy = gen.integers(0, hi, (n, 3)).astype(np.int32)
+        node_xy = gen.uniform(-10, 10, (nodes, 2))
+        subcell, res, scale2 = bool(case % 3), 0.1, float(gen.uniform(1e-9, 1e-6))
+        xy, score = np.empty((nodes, 2)), np.empty(nodes)
+        step_kernels.global_match(node_hx, node_hy, hx, hy, pad, gs, subcell, node_xy, res, scale2, xy, score)
+        bx, ix = histograms.best_shift(
+            histograms.match_all_nodes(node_hx, hx, pad=pad, max_shift=gs), subcell=subcell
+        )
+        by, iy = histograms.best_shift(
+            histograms.match_all_nodes(node_hy, hy, pad=pad, max_shift=gs), subcell=subcell
+        )
+        np.testing.assert_array_equal(xy, node_xy + np.stack([ix - gs, iy - gs], axis=1) * res)
+        np.testing.assert_array_equal(score, np.maximum(bx * by * scale2, 1e-12))
+
+
+def test_mix_predict_equals_mix_then_predict() -> None:
+    gen = np.random.default_rng(109)
+    for _ in range(N_CASES):
+        h, m = int(gen.integers(1, 30)), int(gen.integers(1, 4))
+        x = gen.uniform(-20, 20, (h, m, 2))
+        a = gen.normal(0, 0.3, (h, m, 2, 2))
+        P = a @ np.swapaxes(a, -1, -2) + 1e-3 * np.eye(2)
+        mu = gen.dirichlet(np.ones(m), h)
+        trans = imm.transition_matrix(m, float(gen.uniform(0.5, 0.99)))
+        u, q = gen.normal(0, 0.3, 2), gen.uniform(0.001, 0.2, m)
+        state = imm.ImmState(x, P, mu)
+        mixed, want_c = imm.mix(state, trans)
+        want = imm.predict(mixed, u, q)
+        got, c = imm.mix_predict(state, trans, u, q)
+        np.testing.assert_array_equal(c, want_c)
+        np.testing.assert_array_equal(got.x, want.x)
+        np.testing.assert_array_equal(got.P, want.P)
+        np.testing.assert_array_equal(got.mu, want.mu)
+        for g, w in zip(got.combined(), imm.combine(want.x, want.P, want.mu), strict=True):
+            np.testing.assert_array_equal(g, w)
+
+
+def test_matching_orientation_takes_the_first_of_equally_near_ties() -> None:
+    # flat histograms: every shift ties; a prediction half a sector off is equally near two of them
+    for sectors in (36, 72, 360):
+        alpha = 2 * math.pi / sectors
+        flat = np.ones(sectors)
+        for used in (0.0, 0.25, -1.0):
+            pred = used + 0.5 * alpha
+            want, _ = ovt.matching_orientation(flat, flat, theta_used_rad=used, theta_pred_rad=pred,
+                                               max_shift_deg=10.0, tie_tolerance=0.0)  # fmt: skip
+            m = int(math.floor(math.radians(10.0) / alpha))
+            assert step_kernels.matching_orientation(flat, flat, used, pred, m, 0.0) == want
