@@ -360,7 +360,7 @@ def test_map_build_command(tmp_path: Path, runner: CliRunner, monkeypatch: pytes
     result = runner.invoke(cli, ["map", "build", str(REPO_ROOT / "data" / "smoke.world")])
     assert result.exit_code == 0, result.output
     assert " nodes every " in result.stdout and "cached as" in result.stdout
-    assert len(list((tmp_path / "cache").glob("hybrid_map_*.npz"))) == 1
+    assert len(list((tmp_path / "cache").glob("hybrid_map_*.zip"))) == 1
 
 
 @needs_pipeline

@@ -267,3 +267,35 @@ def test_kidnap_during_global_search_reinitializes_heading(smoke_grid) -> None: 
     assert outs["off"].metadata["heading_reinitializations"] == "0"
     assert float(np.median(yaw_on[window])) < 10.0
     assert float(np.median(yaw_off[window])) > 90.0
+
+
+@pytest.mark.parametrize("case", ["plain", "kidnap", "dropout"])
+def test_fused_tracking_step_gives_the_general_paths_numbers(
+    smoke_grid, case: str, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """step_kernels.tracking_step (the default) against position_update's general path: every output array
+    equal, through tracking, soft-gating redraws, a failed gate after a kidnap and a blind stretch."""
+    from histloc_cli.localize import pipeline
+
+    kw = {
+        "plain": {},
+        "kidnap": {"kidnap": (30.0, (2.0, 1.2, math.pi / 2))},
+        "dropout": {"dropout": (25.0, 33.0)},
+    }
+    rec = naive_loc.synthetic_run(smoke_grid, LONG_ROUTE, seed=4, **kw[case])  # type: ignore[arg-type]
+    runs = []
+    for fused in (True, False):
+        monkeypatch.setattr(pipeline, "FUSED_TRACKING", fused)
+        runs.append(
+            localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
+        )
+    fused_out, general = runs
+    assert "tracking" in fused_out.diag_mode
+    for f in dataclasses.fields(LocalizationRecord):
+        a, b = getattr(fused_out, f.name), getattr(general, f.name)
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b, err_msg=f.name)
+        elif isinstance(a, list) and a and isinstance(a[0], np.ndarray):
+            assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), f.name
+        else:
+            assert a == b, f.name

@@ -37,11 +37,11 @@ def build_cmd(map_path: Path, config_path: Path | None, range_max_m: float) -> N
     config = load_config(config_path)
 
     from histloc_cli.localize import build_hybrid_map
-    from histloc_cli.localize.hybrid_map import cache_dir
+    from histloc_cli.localize.hybrid_map import cache_path
     from histloc_cli.maps import load_map
 
     grid = load_map(map_path)
     hybrid = build_hybrid_map(grid, config, range_max_m=range_max_m, use_cache=True)
-    cached = cache_dir() / f"hybrid_map_{hybrid.key}.npz"
+    cached = cache_path(hybrid.key)
     where = f", cached as {cached}" if cached.is_file() else " (the cache folder is not writable)"
     click.echo(f"{map_path}: {hybrid.n_nodes} nodes every {hybrid.spacing_m:g} m{where}")

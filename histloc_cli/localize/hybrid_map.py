@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import zstandard
 from numba import prange
 
 from histloc_cli.jit import njit, njit_parallel
@@ -357,6 +358,12 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "histloc"
 
 
+def cache_path(key: str) -> Path:
+    """The cache file of the hybrid map with key ``key``: a zip of zstd-compressed ``.npy`` arrays and a
+    ``meta.json`` (zstd instead of the zip's own deflate: about as small, loads ~4x faster)."""
+    return cache_dir() / f"hybrid_map_{key}.zip"
+
+
 def build_hybrid_map(
     grid: GridMap,
     config: object,
@@ -393,7 +400,7 @@ def build_hybrid_map_from_params(
 ) -> HybridMap:
     """As :func:`build_hybrid_map`, from explicit parameters."""
     key = params.key(grid.digest())
-    path = cache_dir() / f"hybrid_map_{key}.npz"
+    path = cache_path(key)
     if use_cache and path.is_file():
         loaded = _load(path, params, key)
         if loaded is not None:
@@ -472,22 +479,25 @@ def _save(hmap: HybridMap, path: Path) -> None:
         }
     )
     # fixed member order and timestamps: same map + parameters = same bytes
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    zc = zstandard.ZstdCompressor(level=3)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for name in _ARRAYS:
             arr_buf = io.BytesIO()
             np.save(arr_buf, np.ascontiguousarray(getattr(hmap, name)), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            zf.writestr(info, arr_buf.getvalue(), compress_type=zipfile.ZIP_DEFLATED)
+            info = zipfile.ZipInfo(f"{name}.npy.zst", date_time=(1980, 1, 1, 0, 0, 0))
+            zf.writestr(info, zc.compress(arr_buf.getvalue()))
         zf.writestr(zipfile.ZipInfo("meta.json", date_time=(1980, 1, 1, 0, 0, 0)), meta)
     atomic_write_bytes(path, buf.getvalue())
 
 
 def _load(path: Path, params: HybridMapParams, key: str) -> HybridMap | None:
     try:
+        zd = zstandard.ZstdDecompressor()
         with zipfile.ZipFile(path) as zf:
             meta = json.loads(zf.read("meta.json"))
             arrays = {
-                name: np.load(io.BytesIO(zf.read(f"{name}.npy")), allow_pickle=False) for name in _ARRAYS
+                name: np.load(io.BytesIO(zd.decompress(zf.read(f"{name}.npy.zst"))), allow_pickle=False)
+                for name in _ARRAYS
             }
         if meta.get("key") != key:
             return None
@@ -505,7 +515,15 @@ def _load(path: Path, params: HybridMapParams, key: str) -> HybridMap | None:
             hy=arrays["hy"],
             key=key,
         )
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError, TypeError):
+    except (
+        OSError,
+        KeyError,
+        ValueError,
+        zipfile.BadZipFile,
+        json.JSONDecodeError,
+        TypeError,
+        zstandard.ZstdError,
+    ):
         return None  # a damaged cache entry is rebuilt
 
 

@@ -188,18 +188,10 @@ def read_inputs(
                 file=path,
                 field="topics.odom",
             )
-        # the fixed-layout topics in one pass over the file: each chunk is decompressed once, not once per
-        # topic (paper_office seed 1, read_inputs median of 15: 73 ms -> 42 ms)
-        column_topics = [tc.odom] + [t for t in (tc.sonar, tc.compass) if t in available and t != tc.odom]
-        columns = reader.read_columns_many(list(dict.fromkeys(column_topics)))
-        odom_cols = columns[tc.odom]
-        # sensor poses are wanted in the frame the odometry tracks (its child_frame_id; base_link if unset)
-        children = odom_cols["child_frame_id"]
-        base_frame = str(children[0]) if children.size and str(children[0]) else T.BASE_FRAME
-
-        mounts: dict[str, tuple[float, float, float]] = {}
+        # /tf_static and /map first: both sit at the start of the log, and the reader keeps that chunk for
+        # the column pass below (one decompression of it instead of three)
+        edges: dict[str, tuple[str, Planar]] = {}
         if config.sensor.use_tf_static and tc.tf_static in available:
-            edges: dict[str, tuple[str, Planar]] = {}
             for m in reader.iter_messages([tc.tf_static]):
                 for tf in _get(m.msg, "transforms"):
                     tr = _get(tf, "transform", "translation")
@@ -217,6 +209,18 @@ def read_inputs(
                             ),
                         ),
                     )
+        grid = _load_grid(reader, path, tc.map, set(available), map_path, metadata)
+        # the fixed-layout topics in one pass over the file: each chunk is decompressed once, not once per
+        # topic (paper_office seed 1, read_inputs median of 15: 73 ms -> 42 ms)
+        column_topics = [tc.odom] + [t for t in (tc.sonar, tc.compass) if t in available and t != tc.odom]
+        columns = reader.read_columns_many(list(dict.fromkeys(column_topics)))
+        odom_cols = columns[tc.odom]
+        # sensor poses are wanted in the frame the odometry tracks (its child_frame_id; base_link if unset)
+        children = odom_cols["child_frame_id"]
+        base_frame = str(children[0]) if children.size and str(children[0]) else T.BASE_FRAME
+
+        mounts: dict[str, tuple[float, float, float]] = {}
+        if config.sensor.use_tf_static and tc.tf_static in available:
             mounts = _mounts_in_base(edges, base_frame)
         for i, (mx, my, myaw_deg) in enumerate(config.sensor.sonar_mounts):
             mounts.setdefault(sonar_frame(i), (mx, my, math.radians(myaw_deg)))
@@ -230,7 +234,10 @@ def read_inputs(
         if tc.sonar in available:
             cols = columns[tc.sonar]
             frames = cols["frame_id"]
-            known = np.array([f in mounts for f in frames], dtype=bool)
+            # one dictionary lookup per distinct frame, not per reading
+            names, which = np.unique(frames, return_inverse=True)
+            mount_of = np.array([mounts.get(str(f), (np.nan, np.nan, np.nan)) for f in names]).reshape(-1, 3)
+            known = np.array([str(f) in mounts for f in names], dtype=bool)[which.reshape(-1)]
             if frames.size and not known.any():
                 raise LogFormatError(
                     f"no sensor pose for the frames of {tc.sonar!r} (e.g. {str(frames[0])!r}); the log has "
@@ -241,7 +248,7 @@ def read_inputs(
             fov = cols["field_of_view"].astype(np.float64)[known]
             rmax = cols["max_range"].astype(np.float64)[known]
             parts_t.append(cols["stamp_ns"].astype(np.int64)[known])
-            parts_mount.append(np.array([mounts[f] for f in frames[known]], dtype=np.float64).reshape(-1, 3))
+            parts_mount.append(mount_of[which.reshape(-1)[known]].astype(np.float64).reshape(-1, 3))
             parts_rng.append(cols["range"].astype(np.float64)[known])
             parts_half.append(
                 np.where(fov > 0, 0.5 * fov, 0.5 * math.radians(config.sensor.sonar_beam_width_deg))
@@ -279,7 +286,6 @@ def read_inputs(
         if tc.compass in available:
             cc = columns[tc.compass]
             comp_t, comp_h = cc["t_ns"].astype(np.int64), cc["data"].astype(np.float64)
-        grid = _load_grid(reader, path, tc.map, set(available), map_path, metadata)
     for w in {str(w.message): w for w in caught}.values():
         warnings.warn(w.message, stacklevel=2)  # the instance keeps its category (LogRecoveryWarning)
 

@@ -105,7 +105,8 @@ def _ovt_polar_from_tables(
             dd = d[r, c]
             count += 1
             for kk in range(k0[r, c], k1[r, c] + 1):
-                k = kk % sectors
+                # kk mod sectors without a division: a cell's sectors lie within a quarter turn of [0, S)
+                k = kk + sectors if kk < 0 else (kk - sectors if kk >= sectors else kk)
                 if polar[k] == 0.0 or dd < polar[k]:  # eq. 5
                     polar[k] = dd
     return count
@@ -218,7 +219,9 @@ def matching_orientation(
 
 def orientation_update(theta_m_rad: float, theta_bar_rad: float, k: float) -> float:
     """Eq. 8: theta_hat = Theta_M + K (theta_bar - Theta_M), with the difference taken on the circle."""
-    return float(wrap_angle(theta_m_rad + k * wrap_angle(theta_bar_rad - theta_m_rad)))
+    two_pi = 2.0 * math.pi
+    d = (theta_bar_rad - theta_m_rad + math.pi) % two_pi - math.pi  # wrap_angle, on floats
+    return (theta_m_rad + k * d + math.pi) % two_pi - math.pi
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:

@@ -40,9 +40,14 @@ from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
 from histloc_cli.localize.ovt import OvtTables, orientation_update, ovt_polar_histogram, wrap_angle
 from histloc_cli.localize.step_kernels import (
+    TRACK_OK,
+    belief_add_hypotheses,
+    belief_quantize,
+    best_far_node,
     global_match,
     map_reference_polar,
     observe,
+    tracking_step,
     weighted_histograms,
     window_match,
 )
@@ -54,6 +59,10 @@ ProgressFn = Callable[[int, int], None]
 MODE_GLOBAL = "global"
 MODE_TRACKING = "tracking"
 MODE_NO_DATA = "no_data"
+
+#: The tracked hypothesis's update in one compiled call (:func:`step_kernels.tracking_step`); the tests
+#: switch it off to check that the general path gives the same bytes.
+FUSED_TRACKING = True
 
 
 def localize(
@@ -143,6 +152,7 @@ class _Localizer:
         self.full = int((self.w.max()) * self.n * self.n)
         self.hyps = HypothesisSet(self.n_models)
         self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
+        self.fused_tracking = FUSED_TRACKING
         # the lattice points that hold a node (flat indices into lattice_index, row-major) and their node
         # ids, once per replay instead of once per belief image
         self.lattice_flat = np.flatnonzero(hmap.lattice_index.reshape(-1) >= 0)
@@ -258,6 +268,63 @@ class _Localizer:
             zs, float(res[0, 1] * res[1, 1] * scale2), float(res[0, 2] * res[1, 2] * scale2), inside, sigma
         )
 
+    def _tracking_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> bool:
+        """:meth:`position_update` of the one tracked hypothesis in one compiled call
+        (:func:`step_kernels.tracking_step`; the same numbers as the general path, tested). False when
+        the gate has failed ``fail_updates`` times in a row."""
+        cfg, g, st = self.cfg, self.cfg.gating, self.hyps.state
+        mon = self.monitor
+        mean = np.array([mon.mean])
+        counts = np.array([mon.count, mon.fails], dtype=np.int64)
+        x_out, P_out, mu_out = np.empty_like(st.x), np.empty_like(st.P), np.empty_like(st.mu)
+        xc, Pc = np.empty((1, 2)), np.empty((1, 2, 2))
+        status = tracking_step(
+            st.x,
+            st.P,
+            st.mu,
+            self.trans,
+            u,
+            self.q_floor + self.q_per_m * dist_m,
+            self.R,
+            self.node_hx,
+            self.node_hy,
+            self.hmap.lattice_index,
+            self.hmap.node_xy_m,
+            self.hmap.lattice_origin_m[0],
+            self.hmap.lattice_origin_m[1],
+            self.hmap.params.node_spacing_m,
+            hx,
+            hy,
+            self.pad,
+            self.res,
+            g.gate_chi2,
+            g.min_gate_cells,
+            g.max_gate_cells,
+            cfg.match.subcell,
+            self.kappa,
+            cfg.imm.measurement_sigma_m,
+            cfg.imm.measurement_sigma_max_m,
+            cfg.imm.laplace_noise,
+            self.scale**2,
+            g.feasible_ratio,
+            g.feasible_mean_updates,
+            g.fail_updates,
+            g.redraw_attempts,
+            mean,
+            counts,
+            x_out,
+            P_out,
+            mu_out,
+            xc,
+            Pc,
+        )
+        mon.mean, mon.count, mon.fails = float(mean[0]), int(counts[0]), int(counts[1])
+        if status != TRACK_OK:
+            return False
+        self.hyps.state = imm.ImmState(x_out, P_out, mu_out)
+        self.hyps.state._combined = (xc, Pc)
+        return True
+
     def global_step(self, hx: np.ndarray, hy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 1-2 at every node over +-global_shift cells: best positions (N, 2) and log-likelihoods (N,)."""
         gs = self.cfg.match.global_shift_cells
@@ -289,6 +356,17 @@ class _Localizer:
         cfg = self.cfg
         hyps = self.hyps
         log_l = np.zeros(0)
+        if (
+            have_data
+            and self.fused_tracking
+            and self.mode == MODE_TRACKING
+            and len(hyps) == 1
+            and self.cfg.match.tracking_reference == TrackingReference.node
+        ):
+            if self._tracking_step(hx, hy, u, dist_m):
+                return
+            self.enter_global()  # the tracked hypothesis failed its gate fail_updates times in a row
+            return self.position_update(hx, hy, u, dist_m, have_data)
         if len(hyps):
             pred, c = imm.mix_predict(hyps.state, self.trans, u, self.q_floor + self.q_per_m * dist_m)
             if not have_data:
@@ -301,7 +379,8 @@ class _Localizer:
             z = np.zeros((h, 2))
             valid = np.zeros(h, dtype=bool)
             log_l = np.zeros(h)
-            R = np.repeat(self.R[None], h, axis=0)
+            R = np.empty((h, 2, 2))
+            R[:] = self.R
             for i in range(h):
                 S = Pp[i] + self.R
                 m = self.match_in_window(hx, hy, xp[i], S)
@@ -329,7 +408,8 @@ class _Localizer:
                         self.enter_global()
                         return self.position_update(hx, hy, u, dist_m, have_data)
                 if ok:
-                    R[i] = R[i] @ np.diag((m.sigma_m / self.cfg.imm.measurement_sigma_m) ** 2)
+                    # R[i] @ diag(d): each column scaled (the same products, without a matrix product)
+                    R[i] = R[i] * ((m.sigma_m / self.cfg.imm.measurement_sigma_m) ** 2)[None, :]
                     z[i] = m.z
                     valid[i] = True
                     log_l[i] = self.kappa * math.log(max(m.score, 1e-12))
@@ -357,9 +437,8 @@ class _Localizer:
             # the challenger: the best node of this global step away from the best hypothesis
             b = hyps.best()
             xb, _ = hyps.state.combined()
-            far = np.hypot(node_xy[:, 0] - xb[b, 0], node_xy[:, 1] - xb[b, 1]) > hc.challenger_distance_m
-            if far.any():
-                j = int(np.flatnonzero(far)[np.argmax(node_log_l[far])])
+            j = best_far_node(node_xy, node_log_l, float(xb[b, 0]), float(xb[b, 1]), hc.challenger_distance_m)
+            if j >= 0:
                 self.challenger_xy = node_xy[j].copy()
                 self.challenger_margin = float(log_l[b] - node_log_l[j])
         sel = select_candidates(
@@ -573,7 +652,10 @@ def localize_inputs(
         lo_k, hi_k = int(win_lo[k]), int(win_hi[k])
         states: np.ndarray | None = None
         polar_thr: np.ndarray | None = None
-        n_occ = 0
+        ref: np.ndarray | None = None
+        ref_sectors = n_occ = 0
+        tracking = loc.mode == MODE_TRACKING and len(loc.hyps) > 0
+        map_ref = want_polar and oc.reference == PolarReference.map and tracking
         if have_data:
             placed = np.empty((3, hi_k - lo_k))
             states = np.empty((lg.size_cells, lg.size_cells), dtype=np.int8)
@@ -593,15 +675,9 @@ def localize_inputs(
                 states,
                 polar_thr if polar_thr is not None else no_polar,
             )
-        # ---- orientation (§3)
-        if oc.method == OrientationMethod.compass and compass is not None:
-            theta_hat = float(compass)
-            theta_var = math.radians(oc.theta_m_sigma_deg) ** 2
-        elif oc.method == OrientationMethod.ovt and states is not None and polar_thr is not None:
-            ref: np.ndarray | None = None
-            ref_sectors = 0
-            if oc.reference == PolarReference.map and loc.mode == MODE_TRACKING and len(loc.hyps):
-                # the local grid the map predicts for the same readings, seen from the estimated pose
+            if map_ref:
+                # the local grid the map predicts for the same readings, seen from the estimated pose (the
+                # reference of eq. 6), and its polar histogram
                 bxy, _ = loc.hyps.state.combined()
                 ref = np.empty(oc.sectors)
                 ref_sectors = map_reference_polar(
@@ -620,7 +696,12 @@ def localize_inputs(
                     oc.mean_threshold,
                     ref,
                 )
-            elif oc.reference == PolarReference.previous and loc.prev_polar is not None:
+        # ---- orientation (§3)
+        if oc.method == OrientationMethod.compass and compass is not None:
+            theta_hat = float(compass)
+            theta_var = math.radians(oc.theta_m_sigma_deg) ** 2
+        elif oc.method == OrientationMethod.ovt and states is not None and polar_thr is not None:
+            if oc.reference == PolarReference.previous and loc.prev_polar is not None:
                 ref = loc.prev_polar
                 ref_sectors = int(np.count_nonzero(ref))
             theta_new = theta_bar
@@ -702,7 +783,10 @@ def localize_inputs(
             p = hyps.p
             b = hyps.best()
             d = xy - xy[b]
-            cov_xy = np.einsum("h,hab->ab", p, P + d[:, :, None] * d[:, None, :])
+            if len(hyps) == 1:  # what einsum gives for one term (0.0 + the product), without its set-up cost
+                cov_xy = 0.0 + p[0] * (P[0] + d[0, :, None] * d[0, None, :])
+            else:
+                cov_xy = np.einsum("h,hab->ab", p, P + d[:, :, None] * d[:, None, :])
             c_xy, c_margin = loc.challenger_xy, loc.challenger_margin
             if loc.mode == MODE_GLOBAL and c_xy is not None and c_margin is not None:
                 # not unique yet: the fresh search's best alternative is part of the belief, weighted by
@@ -712,7 +796,9 @@ def localize_inputs(
                 cov_xy = (1.0 - w_c) * cov_xy + w_c * np.outer(dc, dc)
             pose[k] = (xy[b, 0], xy[b, 1], theta_hat)
             pose_cov[k, :2, :2] = cov_xy
-            hp = np.column_stack([xy, np.full(len(hyps), theta_hat)])
+            hp = np.empty((len(hyps), 3))
+            hp[:, :2] = xy
+            hp[:, 2] = theta_hat
             hyp_pose_list.append(hp)
             hyp_prob_list.append(p)
             n_total += len(hyps)
@@ -805,14 +891,12 @@ def _belief_image(loc: _Localizer) -> np.ndarray:
     hyps = loc.hyps
     if len(hyps):
         xy, _ = hyps.state.combined()
-        sp = hmap.params.node_spacing_m
-        ci = np.clip(np.round((xy[:, 0] - hmap.lattice_origin_m[0]) / sp).astype(np.int64), 0, lw - 1)
-        ri = np.clip(np.round((xy[:, 1] - hmap.lattice_origin_m[1]) / sp).astype(np.int64), 0, lh - 1)
-        np.add.at(img, (ri, ci), (1.0 - eps if loc.mode == MODE_GLOBAL else 1.0) * hyps.p)
-    tot = img.sum()
-    if tot > 0:
-        img /= tot
-    return np.clip(np.round(img * 100.0), 0, 100).astype(np.int8)
+        mass = (1.0 - eps if loc.mode == MODE_GLOBAL else 1.0) * hyps.p
+        ox, oy = hmap.lattice_origin_m
+        belief_add_hypotheses(img, xy, mass, ox, oy, hmap.params.node_spacing_m)
+    out = np.empty((lh, lw), dtype=np.int8)
+    belief_quantize(img, float(img.sum()), out)
+    return out
 
 
 def _baselines(

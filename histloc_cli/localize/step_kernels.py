@@ -25,6 +25,7 @@ from histloc_cli.localize.histograms import (
     _xy_histograms,
 )
 from histloc_cli.localize.hybrid_map import _cast_cones
+from histloc_cli.localize.imm import _combine, _mix_predict, _update
 from histloc_cli.localize.local_grid import _accumulate_cones, _classify
 from histloc_cli.localize.ovt import _mean_threshold, _ovt_polar_from_tables
 
@@ -48,6 +49,56 @@ def _place(
         x[k] = c * dx - s * dy
         y[k] = s * dx + c * dy
         yaw[k] = sensor_odom[k, 2] + rot
+
+
+@njit
+def _grid_and_polar(
+    placed: np.ndarray,
+    range_m: np.ndarray,
+    half_angle_rad: np.ndarray,
+    occupied_arc: np.ndarray,
+    n: int,
+    res_m: float,
+    arc_half_m: float,
+    logodds_occupied: float,
+    logodds_free: float,
+    occupied_threshold: float,
+    free_threshold: float,
+    ovt_d: np.ndarray,
+    ovt_k0: np.ndarray,
+    ovt_k1: np.ndarray,
+    threshold: bool,
+    want_polar: bool,
+    states: np.ndarray,
+    polar: np.ndarray,
+) -> int:
+    """The local grid of readings already placed (``placed`` float64 (3, K): x, y, yaw relative to the
+    robot) and, when ``want_polar``, its OVT polar histogram; returns the occupied cell count used."""
+    logodds = np.zeros((n, n), dtype=np.float64)
+    _accumulate_cones(
+        placed[0],
+        placed[1],
+        placed[2],
+        range_m,
+        half_angle_rad,
+        occupied_arc,
+        n,
+        res_m,
+        arc_half_m,
+        logodds_occupied,
+        logodds_free,
+        logodds,
+    )
+    _classify(logodds, occupied_threshold, free_threshold, states)
+    if not want_polar:
+        return 0
+    raw = np.empty(polar.shape[0], dtype=np.float64)
+    count = _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, polar.shape[0], raw)
+    if threshold:
+        _mean_threshold(raw, polar)
+    else:
+        polar[:] = raw
+    return count
 
 
 @njit
@@ -84,11 +135,8 @@ def observe(
     ``threshold``; only when ``want_polar``). Returns the occupied cell count (0 without the polar).
     """
     _place(sensor_odom, robot_odom, heading, placed[0], placed[1], placed[2])
-    logodds = np.zeros((n, n), dtype=np.float64)
-    _accumulate_cones(
-        placed[0],
-        placed[1],
-        placed[2],
+    return _grid_and_polar(
+        placed,
         range_m,
         half_angle_rad,
         occupied_arc,
@@ -97,18 +145,16 @@ def observe(
         arc_half_m,
         logodds_occupied,
         logodds_free,
-        logodds,
+        occupied_threshold,
+        free_threshold,
+        ovt_d,
+        ovt_k0,
+        ovt_k1,
+        threshold,
+        want_polar,
+        states,
+        polar,
     )
-    _classify(logodds, occupied_threshold, free_threshold, states)
-    if not want_polar:
-        return 0
-    raw = np.empty(polar.shape[0], dtype=np.float64)
-    count = _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, polar.shape[0], raw)
-    if threshold:
-        _mean_threshold(raw, polar)
-    else:
-        polar[:] = raw
-    return count
 
 
 @njit
@@ -161,11 +207,9 @@ def map_reference_polar(
         r = exp_r[k] * map_res_m
         echo[k] = math.isfinite(r) and r < range_max_m[k] * 0.999
         rng[k] = r if echo[k] else 0.0
-    logodds = np.zeros((n, n), dtype=np.float64)
-    _accumulate_cones(
-        placed[0],
-        placed[1],
-        placed[2],
+    states = np.empty((n, n), dtype=np.int8)
+    _grid_and_polar(
+        placed,
         rng,
         half_angle_rad,
         echo,
@@ -174,17 +218,17 @@ def map_reference_polar(
         arc_half_m,
         logodds_occupied,
         logodds_free,
-        logodds,
+        occupied_threshold,
+        free_threshold,
+        ovt_d,
+        ovt_k0,
+        ovt_k1,
+        threshold,
+        True,
+        states,
+        polar,
     )
-    states = np.empty((n, n), dtype=np.int8)
-    _classify(logodds, occupied_threshold, free_threshold, states)
     sectors = polar.shape[0]
-    raw = np.empty(sectors, dtype=np.float64)
-    _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, sectors, raw)
-    if threshold:
-        _mean_threshold(raw, polar)
-    else:
-        polar[:] = raw
     nonzero = 0
     for i in range(sectors):
         if polar[i] != 0.0:
@@ -372,6 +416,29 @@ def window_match(
 
 
 @njit
+def _axis_global(
+    node_h: np.ndarray,
+    cur: np.ndarray,
+    pad: int,
+    max_shift: int,
+    subcell: bool,
+    best: np.ndarray,
+    pos: np.ndarray,
+) -> None:
+    """One axis of :func:`global_match`: eq. 1 of every node and shift, then the best shift per node."""
+    scores = np.empty((2 * max_shift + 1, node_h.shape[2]), dtype=np.int32)
+    total = 0
+    for j in range(cur.shape[0]):
+        for ch in range(3):
+            total += cur[j, ch]
+    if total <= INT16_MAX:
+        _match_all_serial16(node_h, cur, pad, max_shift, scores)
+    else:
+        _match_all_serial(node_h, cur, pad, max_shift, scores)
+    _best_shift(scores, subcell, best, pos)
+
+
+@njit
 def global_match(
     node_hx: np.ndarray,
     node_hy: np.ndarray,
@@ -393,23 +460,179 @@ def global_match(
     (N, 2) [m] and its score SCALE^2 M_x* M_y* floored at 1e-12, score_out float64 (N,).
     """
     n_nodes = node_xy_m.shape[0]
-    n_s = 2 * max_shift + 1
-    scores = np.empty((n_s, n_nodes), dtype=np.int32)
     best = np.empty((2, n_nodes), dtype=np.float64)
     pos = np.empty((2, n_nodes), dtype=np.float64)
-    for axis in range(2):
-        node_h = node_hx if axis == 0 else node_hy
-        cur = hx if axis == 0 else hy
-        total = 0
-        for j in range(cur.shape[0]):
-            for ch in range(3):
-                total += cur[j, ch]
-        if total <= INT16_MAX:
-            _match_all_serial16(node_h, cur, pad, max_shift, scores)
-        else:
-            _match_all_serial(node_h, cur, pad, max_shift, scores)
-        _best_shift(scores, subcell, best[axis], pos[axis])
+    # (x and y on two threads with prange: 1.7-1.9x for this kernel alone, but a whole replay only ~5 %
+    # faster for twice the CPU time on the 2-core machine, measured: kept serial)
+    _axis_global(node_hx, hx, pad, max_shift, subcell, best[0], pos[0])
+    _axis_global(node_hy, hy, pad, max_shift, subcell, best[1], pos[1])
     for m in range(n_nodes):
         xy_out[m, 0] = node_xy_m[m, 0] + (pos[0, m] - max_shift) * res_m
         xy_out[m, 1] = node_xy_m[m, 1] + (pos[1, m] - max_shift) * res_m
         score_out[m] = max(best[0, m] * best[1, m] * scale2, 1e-12)
+
+
+@njit
+def belief_add_hypotheses(
+    img: np.ndarray, xy: np.ndarray, mass: np.ndarray, ox: float, oy: float, spacing_m: float
+) -> None:
+    """Add each hypothesis's mass (H,) to the lattice cell nearest its position xy (H, 2) [m] (clamped to
+    the lattice), in order: ``np.add.at`` of the same values (``pipeline._belief_image``)."""
+    lh, lw = img.shape
+    for h in range(xy.shape[0]):
+        ci = min(max(int(np.rint((xy[h, 0] - ox) / spacing_m)), 0), lw - 1)
+        ri = min(max(int(np.rint((xy[h, 1] - oy) / spacing_m)), 0), lh - 1)
+        img[ri, ci] += mass[h]
+
+
+@njit
+def belief_quantize(img: np.ndarray, total: float, out: np.ndarray) -> None:
+    """out int8 = clip(round(100 img / total), 0, 100) (img / total skipped when total <= 0)."""
+    lh, lw = img.shape
+    for r in range(lh):
+        for c in range(lw):
+            v = img[r, c] / total if total > 0 else img[r, c]
+            q = np.rint(v * 100.0)
+            out[r, c] = np.int8(min(max(q, 0.0), 100.0))
+
+
+@njit
+def best_far_node(
+    node_xy_m: np.ndarray, node_log_l: np.ndarray, x: float, y: float, distance_m: float
+) -> int:
+    """The node with the largest log-likelihood (first of equals) among those farther than distance_m
+    from (x, y), -1 if none is: the global step's challenger of the best hypothesis."""
+    best = -1
+    for m in range(node_xy_m.shape[0]):
+        if math.hypot(node_xy_m[m, 0] - x, node_xy_m[m, 1] - y) > distance_m:
+            if best < 0 or node_log_l[m] > node_log_l[best]:
+                best = m
+    return best
+
+
+TRACK_OK = 0
+TRACK_FAILED = 1  # fail_updates missed gates in a row: the caller goes back to the global search
+
+
+@njit
+def _feasible(score: float, mean: float, count: int, ratio: float) -> bool:
+    """:meth:`gating.FeasibilityMonitor.feasible`."""
+    return count < 3 or score >= ratio * mean
+
+
+@njit
+def tracking_step(
+    x: np.ndarray,
+    P: np.ndarray,
+    mu: np.ndarray,
+    trans: np.ndarray,
+    u: np.ndarray,
+    q_sigma_m: np.ndarray,
+    R0: np.ndarray,
+    node_hx: np.ndarray,
+    node_hy: np.ndarray,
+    lattice_index: np.ndarray,
+    node_xy_m: np.ndarray,
+    lattice_ox: float,
+    lattice_oy: float,
+    spacing_m: float,
+    hx: np.ndarray,
+    hy: np.ndarray,
+    pad: int,
+    res_m: float,
+    gate_chi2: float,
+    min_cells: int,
+    max_cells: int,
+    subcell: bool,
+    kappa: float,
+    sigma_m: float,
+    sigma_max_m: float,
+    laplace_noise: bool,
+    scale2: float,
+    feasible_ratio: float,
+    feasible_length: int,
+    fail_updates: int,
+    redraw_attempts: int,
+    monitor_mean: np.ndarray,
+    monitor_counts: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    mu_out: np.ndarray,
+    xc: np.ndarray,
+    Pc: np.ndarray,
+) -> int:
+    """One update of the single tracked hypothesis (``pipeline._Localizer.position_update`` in tracking
+    mode with the node reference), in one compiled call: IMM mixing and prediction, the windowed match
+    at the nearest node with soft gating (redraws in wider boxes until a feasible match), the
+    feasibility monitor, the IMM update with the match's noise, and the combined estimate.
+
+    The state x (1, M, 2), P (1, M, 2, 2), mu (1, M) is not modified; the updated one goes to x_out,
+    P_out, mu_out and its combination to xc (1, 2), Pc (1, 2, 2). The monitor (running mean
+    monitor_mean (1,), count and failures in a row monitor_counts int64 (2,)) is updated in place.
+    Returns TRACK_FAILED (outputs undefined) when the gate has now failed ``fail_updates`` times in a
+    row, else TRACK_OK.
+    """
+    n_m = mu.shape[1]
+    xp_m = np.empty((1, n_m, 2))
+    Pp_m = np.empty((1, n_m, 2, 2))
+    c = np.empty((1, n_m))
+    xp = np.empty((1, 2))
+    Pp = np.empty((1, 2, 2))
+    _mix_predict(x, P, mu, trans, u, q_sigma_m, xp_m, Pp_m, c, xp, Pp)
+    S = np.empty((2, 2))
+    for a in range(2):
+        for b in range(2):
+            S[a, b] = Pp[0, a, b] + R0[a, b]
+    R = np.empty((1, 2, 2))
+    R[0] = R0
+    z = np.zeros((1, 2))
+    valid = np.zeros(1, dtype=np.bool_)
+    m = np.empty(6)
+    inside = window_match(
+        node_hx, node_hy, lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, hx, hy, xp[0], S, 1,
+        pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_m, sigma_max_m, scale2, m,
+    )  # fmt: skip
+    if math.isnan(m[0]):  # predicted off the map's free space: a missed gate
+        monitor_counts[1] += 1
+        if monitor_counts[1] >= fail_updates:
+            return TRACK_FAILED
+    else:
+        ok = inside and _feasible(m[2], monitor_mean[0], monitor_counts[0], feasible_ratio)
+        # the monitor records the first match: a redrawn candidate keeps the estimate going, but the
+        # gate still counts as missed
+        if ok:
+            monitor_counts[1] = 0
+            monitor_counts[0] = min(monitor_counts[0] + 1, feasible_length)
+            monitor_mean[0] += (m[2] - monitor_mean[0]) / monitor_counts[0]
+        else:
+            monitor_counts[1] += 1
+        failed = monitor_counts[1] >= fail_updates
+        widen = 1
+        m2 = np.empty(6)
+        while not ok and widen <= redraw_attempts:
+            widen += 1
+            window_match(
+                node_hx, node_hy, lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, hx, hy, xp[0],
+                S, widen, pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_m, sigma_max_m,
+                scale2, m2,
+            )  # fmt: skip
+            if not math.isnan(m2[0]) and _feasible(m2[2], monitor_mean[0], monitor_counts[0], feasible_ratio):
+                m[:] = m2
+                ok = True
+                for a in range(2):
+                    for b in range(2):
+                        R[0, a, b] = R0[a, b] * widen * widen
+        if failed:
+            return TRACK_FAILED
+        if ok:
+            for b in range(2):
+                d = (m[4 + b] if laplace_noise else sigma_m) / sigma_m
+                d2 = d * d
+                for a in range(2):
+                    R[0, a, b] = R[0, a, b] * d2
+            z[0, 0] = m[0]
+            z[0, 1] = m[1]
+            valid[0] = True
+    _update(xp_m, Pp_m, c, z, R, valid, x_out, P_out, mu_out)
+    _combine(x_out, P_out, mu_out, xc, Pc)
+    return TRACK_OK

@@ -76,6 +76,11 @@ class _Block:
     chunked: bool
 
 
+#: Decompressed chunks a reader keeps (each up to the writer's 4 MiB): the localizer reads /tf_static and
+#: /map (both in the first chunk) before the sensor columns, which then start from the kept chunk.
+_RECENT_CHUNKS = 2
+
+
 class LogReader:
     """A ROS 2 MCAP log opened for reading (use as a context manager, or call :meth:`close`).
 
@@ -95,6 +100,9 @@ class LogReader:
         self._metadata_found: list[tuple[str, dict[str, str]]] = []
         self._attachments_at: list[mc.AttachmentIndexRec] = []
         self._profile = ""
+        # the last decompressed chunks (offset -> header, records, table), so reading a few topics one
+        # after the other does not decompress the same chunk again
+        self._recent: dict[int, tuple[mc.ChunkHeader, np.ndarray, mc.RecordTable]] = {}
         if not self.path.is_file():
             raise NotMcapError(self.path, None)
         try:
@@ -111,6 +119,7 @@ class LogReader:
     # ------------------------------------------------------------------------------------ lifecycle
 
     def close(self) -> None:
+        self._recent = {}
         if self._fh is not None:
             self._fh.close()
             self._fh = None
@@ -381,6 +390,16 @@ class LogReader:
     # ------------------------------------------------------------------------------------- blocks
 
     def _chunk_records(self, offset: int, length: int) -> tuple[mc.ChunkHeader, np.ndarray, mc.RecordTable]:
+        hit = self._recent.get(offset)
+        if hit is not None:
+            return hit
+        got = self._read_chunk(offset, length)
+        if len(self._recent) >= _RECENT_CHUNKS:
+            del self._recent[next(iter(self._recent))]  # the oldest
+        self._recent[offset] = got
+        return got
+
+    def _read_chunk(self, offset: int, length: int) -> tuple[mc.ChunkHeader, np.ndarray, mc.RecordTable]:
         raw = self._read_exact(offset, length, "a chunk")
         if raw[0] != Opcode.CHUNK:
             raise CorruptLogError(
