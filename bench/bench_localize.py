@@ -84,8 +84,11 @@ def _median_replay_s(path: Path, cfg: LocalizerConfig, runs: int) -> tuple[float
 
 
 def bench_paper_office(runs: int) -> None:
-    """Whole replay of the real simulator's paper_office log (seed 1): the run the targets are stated on."""
-    from histloc_cli.log.writer import write_simulation
+    """Whole replay of the real simulator's paper_office log (seed 1): the run the targets are stated on;
+    then the same with the estimates written to MCAP (``histloc localize`` without process start-up), and
+    with the tracked hypothesis's update on the general (step-by-step) path instead of the fused kernel."""
+    from histloc_cli.localize import pipeline
+    from histloc_cli.log.writer import write_localization, write_simulation
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
@@ -94,10 +97,27 @@ def bench_paper_office(runs: int) -> None:
         rec = simulate(load_scenario(ROOT / "scenarios" / "paper_office.yaml"), seed=1)
         write_simulation(rec, path)
         wall, n_upd = _median_replay_s(path, LocalizerConfig(), runs)
+        times = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            write_localization(localize(path, config=LocalizerConfig()), Path(tmp) / "loc.mcap")
+            times.append(time.perf_counter() - t0)
+        wall_w = statistics.median(times)
+        pipeline.FUSED_TRACKING = False
+        try:
+            wall_g, _ = _median_replay_s(path, LocalizerConfig(), runs)
+        finally:
+            pipeline.FUSED_TRACKING = True
+    d = rec.duration_s
     print(
         f"replay paper_office seed 1 (real simulator, MCAP read included), median of {runs}: "
-        f"{rec.duration_s:.0f} s simulated, {wall:.3f} s -> {rec.duration_s / wall:.0f}x real time, "
+        f"{d:.0f} s simulated, {wall:.3f} s -> {d / wall:.0f}x real time, "
         f"{n_upd / wall:.0f} updates/s, {rec.sonar_t_ns.size / wall:.0f} sonar readings/s"
+    )
+    print(f"  with the estimates written to MCAP: {wall_w:.3f} s -> {d / wall_w:.0f}x real time")
+    print(
+        f"  tracking update on the general path (FUSED_TRACKING off): {wall_g:.3f} s -> {d / wall_g:.0f}x "
+        f"real time (fused kernel x{wall_g / wall:.2f})"
     )
 
 

@@ -173,7 +173,13 @@ def test_select_candidates_matches_naive() -> None:
         count = int(gen.integers(0, 25))
         sep = float(gen.uniform(0, 3))
         got = hypotheses.select_candidates(xy, score, count=count, separation_m=sep)
-        assert got.tolist() == naive_loc.select_candidates(xy, score, count, sep)
+        want = naive_loc.select_candidates(xy, score, count, sep)
+        assert got.tolist() == want
+        # the rounds over the `top` best scores first, then (used up) over everything: same choices
+        out = np.empty(count, dtype=np.int64)
+        top = int(gen.integers(1, 12))
+        k = hypotheses._select_candidates(xy, score, count, sep, out, top)
+        assert out[:k].tolist() == want
 
 
 def test_merge_matches_naive() -> None:

@@ -297,3 +297,19 @@ def test_matching_orientation_takes_the_first_of_equally_near_ties() -> None:
                                                max_shift_deg=10.0, tie_tolerance=0.0)  # fmt: skip
             m = int(math.floor(math.radians(10.0) / alpha))
             assert step_kernels.matching_orientation(flat, flat, used, pred, m, 0.0) == want
+
+
+def test_best_far_node_equals_hypot_mask_and_argmax() -> None:
+    gen = np.random.default_rng(110)
+    for case in range(N_CASES):
+        n = int(gen.integers(1, 300))
+        xy = gen.uniform(-10, 10, (n, 2))
+        log_l = np.round(gen.normal(0, 2, n), 0 if case % 3 == 0 else 6)  # ties: first of equals
+        x, y = (float(v) for v in gen.uniform(-10, 10, 2))
+        dist = float(gen.uniform(0.1, 12))
+        if case % 4 == 0:  # nodes exactly at the distance
+            a = gen.uniform(0, 2 * math.pi, n)
+            xy[: n // 2] = np.column_stack([x + dist * np.cos(a), y + dist * np.sin(a)])[: n // 2]
+        far = np.hypot(xy[:, 0] - x, xy[:, 1] - y) > dist
+        want = int(np.flatnonzero(far)[np.argmax(log_l[far])]) if far.any() else -1
+        assert step_kernels.best_far_node(xy, log_l, x, y, dist) == want

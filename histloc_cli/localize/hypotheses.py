@@ -111,22 +111,23 @@ def _merge(xy: np.ndarray, order: np.ndarray, distance_m: float, log_p: np.ndarr
 
 
 @njit
-def _select_candidates(
-    xy: np.ndarray, score: np.ndarray, count: int, separation_m: float, out: np.ndarray
+def _nms_scan(
+    xy: np.ndarray,
+    score: np.ndarray,
+    idx: np.ndarray,
+    alive: np.ndarray,
+    sep2: float,
+    count: int,
+    k: int,
+    out: np.ndarray,
 ) -> int:
-    """Non-maximum suppression: repeatedly take the best finite score (first of equals), then suppress
-    every position closer than separation_m to it. xy float64 (N, 2), score float64 (N,) (not modified);
-    fills out int64 (count,) and returns how many were chosen."""
-    n = score.shape[0]
-    alive = np.empty(n, dtype=np.bool_)
-    for m in range(n):
-        alive[m] = math.isfinite(score[m])
-    sep2 = separation_m * separation_m
+    """Rounds of non-maximum suppression over the positions idx (ascending): take the best alive score
+    (first of equals), suppress every alive position closer than sqrt(sep2), until count are chosen or none
+    is alive. Continues out from k; returns the new k."""
     best = -1
-    for m in range(n):
-        if alive[m] and (best < 0 or score[m] > score[best]):
-            best = m
-    k = 0
+    for i in idx:
+        if alive[i] and (best < 0 or score[i] > score[best]):
+            best = i
     while k < count and best >= 0:
         out[k] = best
         k += 1
@@ -135,15 +136,61 @@ def _select_candidates(
         # one pass: suppress around the chosen position and find the best survivor (first of equals) for
         # the next round; the same choices as a separate suppression and search pass, half the passes
         best = -1
-        for m in range(n):
-            if alive[m]:
-                dx = xy[m, 0] - bx
-                dy = xy[m, 1] - by
+        for i in idx:
+            if alive[i]:
+                dx = xy[i, 0] - bx
+                dy = xy[i, 1] - by
+                if dx * dx + dy * dy < sep2:
+                    alive[i] = False
+                elif best < 0 or score[i] > score[best]:
+                    best = i
+    return k
+
+
+@njit
+def _select_candidates(
+    xy: np.ndarray, score: np.ndarray, count: int, separation_m: float, out: np.ndarray, top: int = 512
+) -> int:
+    """Non-maximum suppression: repeatedly take the best finite score (first of equals), then suppress
+    every position closer than separation_m to it. xy float64 (N, 2), score float64 (N,) (not modified);
+    fills out int64 (count,) and returns how many were chosen.
+
+    With many positions, the rounds first run over the ``top`` best scores only (every other score is
+    strictly lower, so while one of them is alive the choice is the same as over all positions); only if
+    they are all suppressed before ``count`` are chosen do the rest of the rounds scan every position,
+    alive unless near an earlier choice. Same choices, a fraction of the work (2709 nodes, 20 choices).
+    """
+    n = score.shape[0]
+    alive = np.empty(n, dtype=np.bool_)
+    n_finite = 0
+    for m in range(n):
+        alive[m] = math.isfinite(score[m])
+        n_finite += alive[m]
+    sep2 = separation_m * separation_m
+    everything = np.arange(n)
+    if not (sep2 > 0.0 and n_finite > 2 * top):
+        return _nms_scan(xy, score, everything, alive, sep2, count, 0, out)
+    finite = np.empty(n_finite, dtype=np.float64)
+    j = 0
+    for m in range(n):
+        if alive[m]:
+            finite[j] = score[m]
+            j += 1
+    thr = np.partition(finite, n_finite - top)[n_finite - top]  # the top-th largest finite score
+    best_idx = np.flatnonzero(alive & (score >= thr))
+    k = _nms_scan(xy, score, best_idx, alive, sep2, count, 0, out)
+    if k == count:
+        return k
+    # the best ones are used up: every other finite position is alive unless near an earlier choice
+    for m in range(n):
+        if alive[m] and score[m] < thr:
+            for c in range(k):
+                dx = xy[m, 0] - xy[out[c], 0]
+                dy = xy[m, 1] - xy[out[c], 1]
                 if dx * dx + dy * dy < sep2:
                     alive[m] = False
-                elif best < 0 or score[m] > score[best]:
-                    best = m
-    return k
+                    break
+    return _nms_scan(xy, score, everything, alive, sep2, count, k, out)
 
 
 def select_candidates(xy: np.ndarray, score: np.ndarray, *, count: int, separation_m: float) -> np.ndarray:

@@ -503,10 +503,17 @@ def best_far_node(
     """The node with the largest log-likelihood (first of equals) among those farther than distance_m
     from (x, y), -1 if none is: the global step's challenger of the best hypothesis."""
     best = -1
+    # squared distances decide all but the nodes within a relative 1e-9 of the distance, which take the
+    # hypot the step-by-step version used (the same decision, exactly; hypot is ~5x a multiply-add)
+    lo = distance_m * distance_m * (1.0 - 1e-9)
+    hi = distance_m * distance_m * (1.0 + 1e-9)
     for m in range(node_xy_m.shape[0]):
-        if math.hypot(node_xy_m[m, 0] - x, node_xy_m[m, 1] - y) > distance_m:
-            if best < 0 or node_log_l[m] > node_log_l[best]:
-                best = m
+        dx = node_xy_m[m, 0] - x
+        dy = node_xy_m[m, 1] - y
+        d2 = dx * dx + dy * dy
+        far = d2 > hi or (d2 >= lo and math.hypot(dx, dy) > distance_m)
+        if far and (best < 0 or node_log_l[m] > node_log_l[best]):
+            best = m
     return best
 
 
