@@ -205,6 +205,9 @@ def test_window_match_equals_gate_node_match_and_ellipse() -> None:
         w = np.array([1, 1, 0], dtype=np.int32)
         node_hx = (hmap.hx * w[None, :, None]).astype(np.int16)
         node_hy = (hmap.hy * w[None, :, None]).astype(np.int16)
+        length, n_nodes = node_hx.shape[0], node_hx.shape[2]
+        major = (np.empty((n_nodes, length, 3), np.int16), np.empty((n_nodes, length, 3), np.int16),
+                 np.zeros(n_nodes, np.bool_))  # fmt: skip
         for case in range(40):
             hx = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
             hy = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
@@ -215,7 +218,7 @@ def test_window_match_equals_gate_node_match_and_ellipse() -> None:
             gate, kappa, subcell = float(gen.uniform(2, 12)), float(gen.uniform(1, 10)), bool(case % 2)
             out = np.empty(6)
             inside = step_kernels.window_match(
-                node_hx, node_hy, hmap.lattice_index, hmap.node_xy_m, hmap.lattice_origin_m[0],
+                node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, hmap.lattice_origin_m[0],
                 hmap.lattice_origin_m[1], hmap.params.node_spacing_m, hx, hy, xp, S, widen, pad, res,
                 gate, 1, pad, subcell, kappa, 0.05, 1.0, 1e-4, out,
             )  # fmt: skip

@@ -150,6 +150,14 @@ class _Localizer:
         self.node_hx = (hmap.hx * self.w[None, :, None].astype(np.int16)).astype(np.int16)
         self.node_hy = (hmap.hy * self.w[None, :, None].astype(np.int16)).astype(np.int16)
         self.full = int((self.w.max()) * self.n * self.n)
+        # node-major copies of the node histograms, filled per node when tracking first visits it
+        # (step_kernels._node_major); np.empty: untouched pages cost nothing
+        n_nodes, length = self.node_hx.shape[2], self.node_hx.shape[0]
+        self.major = (
+            np.empty((n_nodes, length, 3), dtype=np.int16),
+            np.empty((n_nodes, length, 3), dtype=np.int16),
+            np.zeros(n_nodes, dtype=np.bool_),
+        )
         self.hyps = HypothesisSet(self.n_models)
         self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
         self.fused_tracking = FUSED_TRACKING
@@ -198,6 +206,7 @@ class _Localizer:
         inside = window_match(
             self.node_hx,
             self.node_hy,
+            *self.major,
             self.hmap.lattice_index,
             self.hmap.node_xy_m,
             self.hmap.lattice_origin_m[0],
@@ -288,6 +297,7 @@ class _Localizer:
             self.R,
             self.node_hx,
             self.node_hy,
+            *self.major,
             self.hmap.lattice_index,
             self.hmap.node_xy_m,
             self.hmap.lattice_origin_m[0],

@@ -334,9 +334,37 @@ def nearest_node(
 
 
 @njit
+def _node_major(
+    node_hx: np.ndarray,
+    node_hy: np.ndarray,
+    node: int,
+    major_hx: np.ndarray,
+    major_hy: np.ndarray,
+    major_ok: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Node ``node``'s histograms as (L, 3, 1) arrays, contiguous: copied once from the node-innermost
+    layout (L, 3, N) into major_hx/major_hy (N, L, 3) when first needed (major_ok (N,) says which are).
+    Matching one node on the node-innermost layout reads 3 L values N * 2 bytes apart, a cache and TLB
+    miss each on a large map (tracking update 0.12 ms on 2709 nodes, 0.22 ms on 38 749, measured);
+    the copies keep the tracking cost flat in the map size. The arrays are allocated with np.empty, so
+    the pages of nodes never visited are never touched."""
+    length = node_hx.shape[0]
+    if not major_ok[node]:
+        for j in range(length):
+            for ch in range(3):
+                major_hx[node, j, ch] = node_hx[j, ch, node]
+                major_hy[node, j, ch] = node_hy[j, ch, node]
+        major_ok[node] = True
+    return major_hx[node].reshape((length, 3, 1)), major_hy[node].reshape((length, 3, 1))
+
+
+@njit
 def window_match(
     node_hx: np.ndarray,
     node_hy: np.ndarray,
+    major_hx: np.ndarray,
+    major_hy: np.ndarray,
+    major_ok: np.ndarray,
     lattice_index: np.ndarray,
     node_xy_m: np.ndarray,
     lattice_ox: float,
@@ -361,7 +389,8 @@ def window_match(
 ) -> bool:
     """The windowed match of one hypothesis (``pipeline._Localizer.match_in_window``, node reference).
 
-    The validation box of innovation covariance S (2, 2) around the prediction xp (2,) (gating.py),
+    ``major_*`` are the node-major copies of :func:`_node_major`. The validation box of innovation
+    covariance S (2, 2) around the prediction xp (2,) (gating.py),
     widened ``widen`` times but never past ``max_cells``, is searched at the node nearest xp (eq. 1).
     Fills out float64 (6,): matched position x, y [m], score, score at the prediction, std x, y [m];
     returns whether the match lies inside the (widened) validation ellipse. Returns False with out[0] =
@@ -538,6 +567,9 @@ def tracking_step(
     R0: np.ndarray,
     node_hx: np.ndarray,
     node_hy: np.ndarray,
+    major_hx: np.ndarray,
+    major_hy: np.ndarray,
+    major_ok: np.ndarray,
     lattice_index: np.ndarray,
     node_xy_m: np.ndarray,
     lattice_ox: float,
@@ -596,7 +628,8 @@ def tracking_step(
     valid = np.zeros(1, dtype=np.bool_)
     m = np.empty(6)
     inside = window_match(
-        node_hx, node_hy, lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, hx, hy, xp[0], S, 1,
+        node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox, lattice_oy,
+        spacing_m, hx, hy, xp[0], S, 1,
         pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_m, sigma_max_m, scale2, m,
     )  # fmt: skip
     if math.isnan(m[0]):  # predicted off the map's free space: a missed gate
@@ -619,9 +652,9 @@ def tracking_step(
         while not ok and widen <= redraw_attempts:
             widen += 1
             window_match(
-                node_hx, node_hy, lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, hx, hy, xp[0],
-                S, widen, pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_m, sigma_max_m,
-                scale2, m2,
+                node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox,
+                lattice_oy, spacing_m, hx, hy, xp[0], S, widen, pad, res_m, gate_chi2, min_cells, max_cells,
+                subcell, kappa, sigma_m, sigma_max_m, scale2, m2,
             )  # fmt: skip
             if not math.isnan(m2[0]) and _feasible(m2[2], monitor_mean[0], monitor_counts[0], feasible_ratio):
                 m[:] = m2
