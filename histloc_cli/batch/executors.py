@@ -113,7 +113,11 @@ def _worker_main(conn: Connection, fn_ref: str, env: dict[str, str]) -> None:
         except (EOFError, OSError):  # the parent went away
             return
         if msg is None:
-            return
+            # done: every result was sent. Skip the interpreter's teardown (about 0.25 s with numba and
+            # the stages loaded, which close() waited for once per worker)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)
         index, spec = msg
         outcome = execute_case(case_fn, spec).with_execution(worker=name)
         conn.send((index, outcome))
@@ -258,18 +262,25 @@ class LocalExecutor(Executor):
                     )
 
     def close(self) -> None:
+        for worker in self._pool:  # ask every idle worker to exit first, so they all exit at once
+            if worker.task is None and worker.process.is_alive():
+                try:
+                    worker.conn.send(None)
+                except (BrokenPipeError, OSError):
+                    pass
         for worker in self._pool:
-            _stop(worker, kill=worker.task is not None)
+            _stop(worker, kill=worker.task is not None, asked=worker.task is None)
         self._pool.clear()
 
 
-def _stop(worker: _Worker, *, kill: bool) -> None:
-    """Stop one worker: ask an idle one to exit, kill a busy (or stuck) one."""
+def _stop(worker: _Worker, *, kill: bool, asked: bool = False) -> None:
+    """Stop one worker: ask an idle one to exit (unless ``asked`` already), kill a busy (or stuck) one."""
     if not kill and worker.process.is_alive():
-        try:
-            worker.conn.send(None)
-        except (BrokenPipeError, OSError):
-            pass
+        if not asked:
+            try:
+                worker.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
         worker.process.join(timeout=5.0)
     if worker.process.is_alive():
         worker.process.kill()
