@@ -86,7 +86,7 @@ def _median_replay_s(path: Path, cfg: LocalizerConfig, runs: int) -> tuple[float
 def bench_paper_office(runs: int) -> None:
     """Whole replay of the real simulator's paper_office log (seed 1): the run the targets are stated on;
     then the same with the estimates written to MCAP (``histloc localize`` without process start-up), and
-    with the tracked hypothesis's update on the general (step-by-step) path instead of the fused kernel."""
+    with the hypotheses' position update on the general (step-by-step) path instead of the fused kernels."""
     from histloc_cli.localize import pipeline
     from histloc_cli.log.writer import write_localization, write_simulation
     from histloc_cli.scenario import load_scenario
@@ -103,11 +103,11 @@ def bench_paper_office(runs: int) -> None:
             write_localization(localize(path, config=LocalizerConfig()), Path(tmp) / "loc.mcap")
             times.append(time.perf_counter() - t0)
         wall_w = statistics.median(times)
-        pipeline.FUSED_TRACKING = False
+        pipeline.FUSED_STEPS = False
         try:
             wall_g, _ = _median_replay_s(path, LocalizerConfig(), runs)
         finally:
-            pipeline.FUSED_TRACKING = True
+            pipeline.FUSED_STEPS = True
     d = rec.duration_s
     print(
         f"replay paper_office seed 1 (real simulator, MCAP read included), median of {runs}: "
@@ -116,8 +116,8 @@ def bench_paper_office(runs: int) -> None:
     )
     print(f"  with the estimates written to MCAP: {wall_w:.3f} s -> {d / wall_w:.0f}x real time")
     print(
-        f"  tracking update on the general path (FUSED_TRACKING off): {wall_g:.3f} s -> {d / wall_g:.0f}x "
-        f"real time (fused kernel x{wall_g / wall:.2f})"
+        f"  position update on the general path (FUSED_STEPS off): {wall_g:.3f} s -> {d / wall_g:.0f}x "
+        f"real time (fused kernels x{wall_g / wall:.2f})"
     )
 
 

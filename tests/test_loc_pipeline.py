@@ -270,11 +270,12 @@ def test_kidnap_during_global_search_reinitializes_heading(smoke_grid) -> None: 
 
 
 @pytest.mark.parametrize("case", ["plain", "kidnap", "dropout"])
-def test_fused_tracking_step_gives_the_general_paths_numbers(
+def test_fused_steps_step_gives_the_general_paths_numbers(
     smoke_grid, case: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]
-    """step_kernels.tracking_step (the default) against position_update's general path: every output array
-    equal, through tracking, soft-gating redraws, a failed gate after a kidnap and a blind stretch."""
+    """step_kernels.tracking_step and search_step (the default) against position_update's general path:
+    every output array equal, through the global search, tracking, soft-gating redraws, a failed gate after
+    a kidnap and a blind stretch."""
     from histloc_cli.localize import pipeline
 
     kw = {
@@ -285,7 +286,7 @@ def test_fused_tracking_step_gives_the_general_paths_numbers(
     rec = naive_loc.synthetic_run(smoke_grid, LONG_ROUTE, seed=4, **kw[case])  # type: ignore[arg-type]
     runs = []
     for fused in (True, False):
-        monkeypatch.setattr(pipeline, "FUSED_TRACKING", fused)
+        monkeypatch.setattr(pipeline, "FUSED_STEPS", fused)
         runs.append(
             localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
         )

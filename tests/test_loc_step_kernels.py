@@ -316,3 +316,76 @@ def test_best_far_node_equals_hypot_mask_and_argmax() -> None:
         far = np.hypot(xy[:, 0] - x, xy[:, 1] - y) > dist
         want = int(np.flatnonzero(far)[np.argmax(log_l[far])]) if far.any() else -1
         assert step_kernels.best_far_node(xy, log_l, x, y, dist) == want
+
+
+def test_search_step_equals_the_step_by_step_hypothesis_loop() -> None:
+    gen = np.random.default_rng(111)
+    n, pad, res, sigma, sigma_max, kappa, scale2 = 20, 6, 0.1, 0.05, 1.0, 8.0, 1e-4
+    for _ in range(8):
+        hmap = _small_hybrid_map(gen, n, pad)
+        w = np.array([1, 1, 0], dtype=np.int32)
+        node_hx = (hmap.hx * w[None, :, None]).astype(np.int16)
+        node_hy = (hmap.hy * w[None, :, None]).astype(np.int16)
+        length, n_nodes = node_hx.shape[0], node_hx.shape[2]
+        major = (np.empty((n_nodes, length, 3), np.int16), np.empty((n_nodes, length, 3), np.int16),
+                 np.zeros(n_nodes, np.bool_))  # fmt: skip
+        for case in range(25):
+            h, m = int(gen.integers(1, 12)), int(gen.integers(1, 3))
+            centres = hmap.node_xy_m[gen.integers(0, hmap.n_nodes, h)]
+            x = centres[:, None, :] + gen.normal(0, 0.2, (h, m, 2))
+            x[0] += 50.0 if case % 5 == 0 else 0.0  # far off the map: no node near
+            a = gen.normal(0, 0.1, (h, m, 2, 2))
+            P = a @ np.swapaxes(a, -1, -2) + 1e-3 * np.eye(2)
+            mu = gen.dirichlet(np.ones(m), h)
+            trans = imm.transition_matrix(m, 0.9)
+            u, q = gen.normal(0, 0.05, 2), gen.uniform(0.01, 0.1, m)
+            R0 = np.eye(2) * sigma**2
+            hx = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
+            hy = (gen.integers(0, 20, (n, 3)) * w).astype(np.int32)
+            laplace = bool(case % 2)
+            # the step-by-step loop (pipeline's general path while searching globally)
+            pred, c = imm.mix_predict(imm.ImmState(x, P, mu), trans, u, q)
+            xp, Pp = pred.combined()
+            z, valid, R, want_l = np.zeros((h, 2)), np.zeros(h, bool), np.repeat(R0[None], h, 0), np.zeros(h)
+            for i in range(h):
+                S = Pp[i] + R0
+                node = hmap.nearest_node(float(xp[i, 0]), float(xp[i, 1]))
+                if node < 0:
+                    want_l[i] = kappa * math.log(1e-6)
+                    continue
+                gx, gy = gating.gate_half_cells(
+                    S, gate_chi2=9.0, resolution_m=res, min_cells=1, max_cells=pad
+                )
+                off = (xp[i] - hmap.node_xy_m[node]) / res
+                r = histograms.node_match(
+                    node_hx, node_hy, node, hx, hy, pad=pad, center_cells=(round(off[0]), round(off[1])),
+                    half_cells=(gx, gy), subcell=True, kappa=kappa, resolution_m=res, sigma_min_m=sigma,
+                    sigma_max_m=sigma_max,
+                )  # fmt: skip
+                zi = hmap.node_xy_m[node] + r[:, 0] * res
+                if gating.inside_gate(zi, xp[i], S, gate_chi2=9.0):
+                    s_m = r[:, 3] if laplace else np.full(2, sigma)
+                    R[i] = R[i] * ((s_m / sigma) ** 2)[None, :]
+                    z[i], valid[i] = zi, True
+                    want_l[i] = kappa * math.log(max(r[0, 1] * r[1, 1] * scale2, 1e-12))
+                else:
+                    want_l[i] = kappa * math.log(max(r[0, 2] * r[1, 2] * scale2, 1e-12))
+            want = imm.update(pred, c, z, R, valid)
+            got = [
+                np.empty_like(x),
+                np.empty_like(P),
+                np.empty_like(mu),
+                np.empty((h, 2)),
+                np.empty((h, 2, 2)),
+            ]
+            log_l = np.empty(h)
+            ox, oy = hmap.lattice_origin_m
+            step_kernels.search_step(
+                x, P, mu, trans, u, q, R0, node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m,
+                ox, oy,
+                hmap.params.node_spacing_m, hx, hy, pad, res, 9.0, 1, pad, True, kappa, sigma, sigma_max,
+                laplace, scale2, *got, log_l,
+            )  # fmt: skip
+            np.testing.assert_array_equal(log_l, want_l)
+            for g, wv in zip(got, [want.x, want.P, want.mu, *want.combined()], strict=True):
+                np.testing.assert_array_equal(g, wv)

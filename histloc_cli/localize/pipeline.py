@@ -47,6 +47,7 @@ from histloc_cli.localize.step_kernels import (
     global_match,
     map_reference_polar,
     observe,
+    search_step,
     tracking_step,
     weighted_histograms,
     window_match,
@@ -60,9 +61,10 @@ MODE_GLOBAL = "global"
 MODE_TRACKING = "tracking"
 MODE_NO_DATA = "no_data"
 
-#: The tracked hypothesis's update in one compiled call (:func:`step_kernels.tracking_step`); the tests
-#: switch it off to check that the general path gives the same bytes.
-FUSED_TRACKING = True
+#: The hypotheses' position update in one compiled call (:func:`step_kernels.tracking_step` while tracking,
+#: :func:`step_kernels.search_step` while searching globally); the tests and the benchmark switch it off to
+#: check that the general path gives the same bytes and to measure the difference.
+FUSED_STEPS = True
 
 
 def localize(
@@ -160,7 +162,7 @@ class _Localizer:
         )
         self.hyps = HypothesisSet(self.n_models)
         self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
-        self.fused_tracking = FUSED_TRACKING
+        self.fused_steps = FUSED_STEPS
         # the lattice points that hold a node (flat indices into lattice_index, row-major) and their node
         # ids, once per replay instead of once per belief image
         self.lattice_flat = np.flatnonzero(hmap.lattice_index.reshape(-1) >= 0)
@@ -277,6 +279,53 @@ class _Localizer:
             zs, float(res[0, 1] * res[1, 1] * scale2), float(res[0, 2] * res[1, 2] * scale2), inside, sigma
         )
 
+    def _search_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> np.ndarray:
+        """The general path's hypothesis loop while searching globally, in one compiled call
+        (:func:`step_kernels.search_step`; the same numbers, tested); returns the log-likelihoods (H,)."""
+        cfg, g, st = self.cfg, self.cfg.gating, self.hyps.state
+        h = len(self.hyps)
+        x_out, P_out, mu_out = np.empty_like(st.x), np.empty_like(st.P), np.empty_like(st.mu)
+        xc, Pc, log_l = np.empty((h, 2)), np.empty((h, 2, 2)), np.empty(h)
+        search_step(
+            st.x,
+            st.P,
+            st.mu,
+            self.trans,
+            u,
+            self.q_floor + self.q_per_m * dist_m,
+            self.R,
+            self.node_hx,
+            self.node_hy,
+            *self.major,
+            self.hmap.lattice_index,
+            self.hmap.node_xy_m,
+            self.hmap.lattice_origin_m[0],
+            self.hmap.lattice_origin_m[1],
+            self.hmap.params.node_spacing_m,
+            hx,
+            hy,
+            self.pad,
+            self.res,
+            g.gate_chi2,
+            g.min_gate_cells,
+            g.max_gate_cells,
+            cfg.match.subcell,
+            self.kappa,
+            cfg.imm.measurement_sigma_m,
+            cfg.imm.measurement_sigma_max_m,
+            cfg.imm.laplace_noise,
+            self.scale**2,
+            x_out,
+            P_out,
+            mu_out,
+            xc,
+            Pc,
+            log_l,
+        )
+        self.hyps.state = imm.ImmState(x_out, P_out, mu_out)
+        self.hyps.state._combined = (xc, Pc)
+        return log_l
+
     def _tracking_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> bool:
         """:meth:`position_update` of the one tracked hypothesis in one compiled call
         (:func:`step_kernels.tracking_step`; the same numbers as the general path, tested). False when
@@ -368,7 +417,7 @@ class _Localizer:
         log_l = np.zeros(0)
         if (
             have_data
-            and self.fused_tracking
+            and self.fused_steps
             and self.mode == MODE_TRACKING
             and len(hyps) == 1
             and self.cfg.match.tracking_reference == TrackingReference.node
@@ -377,7 +426,16 @@ class _Localizer:
                 return
             self.enter_global()  # the tracked hypothesis failed its gate fail_updates times in a row
             return self.position_update(hx, hy, u, dist_m, have_data)
-        if len(hyps):
+        search_fused = (
+            have_data
+            and self.fused_steps
+            and self.mode == MODE_GLOBAL
+            and self.cfg.match.tracking_reference == TrackingReference.node
+        )
+        if len(hyps) and search_fused:
+            h = len(hyps)
+            log_l = self._search_step(hx, hy, u, dist_m)
+        elif len(hyps):
             pred, c = imm.mix_predict(hyps.state, self.trans, u, self.q_floor + self.q_per_m * dist_m)
             if not have_data:
                 hyps.state = imm.ImmState(pred.x, pred.P, c)
@@ -426,6 +484,7 @@ class _Localizer:
                 else:
                     log_l[i] = self.kappa * math.log(max(m.score_at_prediction, 1e-12))
             hyps.state = imm.update(pred, c, z, R, valid)
+        if len(hyps) and have_data:
             if self.mode == MODE_GLOBAL and self.fresh_search:
                 # after a failure the incumbents are candidates like the new ones: same prior, own likelihood
                 hyps.log_p = log_l - math.log(self._prior_nodes())

@@ -676,3 +676,89 @@ def tracking_step(
     _update(xp_m, Pp_m, c, z, R, valid, x_out, P_out, mu_out)
     _combine(x_out, P_out, mu_out, xc, Pc)
     return TRACK_OK
+
+
+@njit
+def search_step(
+    x: np.ndarray,
+    P: np.ndarray,
+    mu: np.ndarray,
+    trans: np.ndarray,
+    u: np.ndarray,
+    q_sigma_m: np.ndarray,
+    R0: np.ndarray,
+    node_hx: np.ndarray,
+    node_hy: np.ndarray,
+    major_hx: np.ndarray,
+    major_hy: np.ndarray,
+    major_ok: np.ndarray,
+    lattice_index: np.ndarray,
+    node_xy_m: np.ndarray,
+    lattice_ox: float,
+    lattice_oy: float,
+    spacing_m: float,
+    hx: np.ndarray,
+    hy: np.ndarray,
+    pad: int,
+    res_m: float,
+    gate_chi2: float,
+    min_cells: int,
+    max_cells: int,
+    subcell: bool,
+    kappa: float,
+    sigma_m: float,
+    sigma_max_m: float,
+    laplace_noise: bool,
+    scale2: float,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    mu_out: np.ndarray,
+    xc: np.ndarray,
+    Pc: np.ndarray,
+    log_l: np.ndarray,
+) -> None:
+    """The hypotheses' update while searching globally (``pipeline._Localizer.position_update`` in global
+    mode with the node reference), in one compiled call: IMM mixing and prediction of every hypothesis,
+    its windowed match, the IMM update with the matches inside their validation regions, and the
+    combination. Fills the new state (x_out (H, M, 2), P_out, mu_out), its combination (xc, Pc) and each
+    hypothesis's log-likelihood log_l (H,): kappa log of its best score (inside the region) or of the score
+    at its prediction (outside), kappa log 1e-6 where no node is near."""
+    n_h, n_m = mu.shape
+    xp_m = np.empty((n_h, n_m, 2))
+    Pp_m = np.empty((n_h, n_m, 2, 2))
+    c = np.empty((n_h, n_m))
+    xp = np.empty((n_h, 2))
+    Pp = np.empty((n_h, 2, 2))
+    _mix_predict(x, P, mu, trans, u, q_sigma_m, xp_m, Pp_m, c, xp, Pp)
+    R = np.empty((n_h, 2, 2))
+    z = np.zeros((n_h, 2))
+    valid = np.zeros(n_h, dtype=np.bool_)
+    S = np.empty((2, 2))
+    m = np.empty(6)
+    for i in range(n_h):
+        for a in range(2):
+            for b in range(2):
+                R[i, a, b] = R0[a, b]
+                S[a, b] = Pp[i, a, b] + R0[a, b]
+        inside = window_match(
+            node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox, lattice_oy,
+            spacing_m, hx, hy, xp[i], S, 1, pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa,
+            sigma_m, sigma_max_m, scale2, m,
+        )  # fmt: skip
+        if math.isnan(m[0]):  # predicted off the map's free space: no node to match against
+            log_l[i] = kappa * math.log(1e-6)
+            continue
+        if inside:
+            for b in range(2):
+                d = (m[4 + b] if laplace_noise else sigma_m) / sigma_m
+                d2 = d * d
+                for a in range(2):
+                    R[i, a, b] = R[i, a, b] * d2
+            z[i, 0] = m[0]
+            z[i, 1] = m[1]
+            valid[i] = True
+            log_l[i] = kappa * math.log(max(m[2], 1e-12))
+        else:
+            log_l[i] = kappa * math.log(max(m[3], 1e-12))
+    _update(xp_m, Pp_m, c, z, R, valid, x_out, P_out, mu_out)
+    _combine(x_out, P_out, mu_out, xc, Pc)
