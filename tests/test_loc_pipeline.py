@@ -300,3 +300,24 @@ def test_fused_steps_step_gives_the_general_paths_numbers(
             assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), f.name
         else:
             assert a == b, f.name
+
+
+def test_loading_the_kernels_before_the_loop_changes_no_estimate(
+    smoke_grid, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """pipeline._load_kernels (run in a fresh process so /diagnostics CPU times leave out the one-time
+    kernel loading) works on a throwaway localizer: forced to run here, the replay stays the same."""
+    from histloc_cli.localize import pipeline
+
+    rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=5)
+    plain = localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
+    calls = []
+    real = pipeline._load_kernels
+    monkeypatch.setattr(pipeline, "_kernels_loaded", lambda: False)
+    monkeypatch.setattr(pipeline, "_load_kernels", lambda *a: calls.append(1) or real(*a))
+    warmed = localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
+    assert calls == [1]
+    np.testing.assert_array_equal(warmed.pose, plain.pose)
+    np.testing.assert_array_equal(warmed.pose_cov, plain.pose_cov)
+    np.testing.assert_array_equal(warmed.hyp_prob, plain.hyp_prob)
+    assert warmed.diag_mode == plain.diag_mode

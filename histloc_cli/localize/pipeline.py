@@ -689,6 +689,26 @@ def localize_inputs(
     echo_cum = np.concatenate([[0], np.cumsum((rng_used > 0) & echo)])
     have_data_upd = (echo_cum[win_hi] - echo_cum[win_lo]) >= cfg.min_readings_per_update
 
+    data_upd = np.flatnonzero(have_data_upd)
+    if data_upd.size and hmap.n_nodes:
+        lo0, hi0 = int(win_lo[data_upd[0]]), int(win_hi[data_upd[0]])
+        _load_kernels(
+            cfg,
+            hmap,
+            (
+                sensor_odom[lo0:hi0],
+                odo_upd[data_upd[0]],
+                0.0,
+                rng_used[lo0:hi0],
+                half_angle[lo0:hi0],
+                echo[lo0:hi0],
+            ),
+            range_max[lo0:hi0],
+            grid_args,
+            ovt_tables,
+            max_shift_sectors,
+        )
+
     for k in range(n_upd):
         t0 = time.perf_counter() if record_timing else 0.0
         t = int(upd_t[k])
@@ -942,6 +962,82 @@ def localize_inputs(
         metadata=meta,
         local_grid_origin_m=np.asarray(grid_origin, dtype=np.float64).reshape(-1, 2),
     )
+
+
+def _kernels_loaded() -> bool:
+    """Whether this process already has the per-update kernels (or runs them as plain Python)."""
+    loaded = getattr(tracking_step, "signatures", None)
+    return loaded is None or len(loaded) > 0
+
+
+def _load_kernels(
+    cfg: LocalizerConfig,
+    hmap: HybridMap,
+    window: tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray],
+    range_max: np.ndarray,
+    grid_args: tuple[int, float, float, float, float, float, float],
+    ovt_tables: tuple[np.ndarray, np.ndarray, np.ndarray],
+    max_shift_sectors: int,
+) -> None:
+    """Call every per-update kernel once on the first window and a throwaway localizer, before the loop.
+
+    A fresh process loads each compiled kernel from numba's cache on its first call (5-70 ms each): without
+    this, the first updates' CPU times in /diagnostics carry that one-time cost (the first global update
+    70 ms, the first tracking update 48 ms, measured) and the per-update mean says 0.35 instead of 0.25 ms.
+    The outputs are discarded; nothing of the replay's state is touched. Skipped when the kernels are
+    already loaded in this process (or run as plain Python, NUMBA_DISABLE_JIT=1)."""
+    if _kernels_loaded():
+        return
+    n = cfg.local_grid.size_cells
+    oc = cfg.orientation
+    placed = np.empty((3, window[0].shape[0]))
+    states = np.empty((n, n), dtype=np.int8)
+    polar = np.empty(oc.sectors)
+    sensor, robot, heading, rng, half, echo = window
+    observe(sensor, robot, heading, rng, half, echo, *grid_args, *ovt_tables, oc.mean_threshold, True, placed,
+            states, polar)  # fmt: skip
+    ref = np.empty(oc.sectors)
+    node_xy = hmap.node_xy_m
+    map_reference_polar(
+        hmap.occupancy,
+        hmap.origin_x_m,
+        hmap.origin_y_m,
+        hmap.params.resolution_m,
+        placed,
+        float(node_xy[0, 0]),
+        float(node_xy[0, 1]),
+        window[4],
+        range_max,
+        oc.cone_rays,
+        *grid_args,
+        *ovt_tables,
+        oc.mean_threshold,
+        ref,
+    )
+    step_matching_orientation(polar, ref, 0.0, 0.0, max_shift_sectors, oc.tie_tolerance)
+    warm = _Localizer(cfg, hmap)
+    hx = np.empty((n, 3), dtype=np.int32)
+    hy = np.empty((n, 3), dtype=np.int32)
+    weighted_histograms(states, warm.w, hx, hy)
+    u = np.zeros(2)
+    for count in (1, 2):
+        warm.hyps = HypothesisSet(warm.n_models)
+        warm.hyps.add(node_xy[:count].copy(), np.zeros(count), sigma_m=cfg.imm.initial_sigma_m)
+        warm.mode = MODE_TRACKING if count == 1 else MODE_GLOBAL
+        if count == 1:
+            warm._tracking_step(hx, hy, u, 0.0)
+        else:
+            warm._search_step(hx, hy, u, 0.0)
+            warm.match_in_window(hx, hy, node_xy[0].copy(), np.eye(2))
+            imm.update(*imm.mix_predict(warm.hyps.state, warm.trans, u, warm.q_floor), np.zeros((2, 2)),
+                       np.repeat(warm.R[None], 2, axis=0), np.zeros(2, dtype=bool))  # fmt: skip
+    xy, log_l = warm.global_step(hx, hy)
+    best_far_node(xy, log_l, 0.0, 0.0, cfg.hypotheses.challenger_distance_m)
+    select_candidates(xy, log_l, count=cfg.hypotheses.candidates_per_global_step,
+                      separation_m=cfg.hypotheses.candidate_separation_m)  # fmt: skip
+    warm.hyps.merge(cfg.hypotheses.merge_distance_m)
+    warm.last_node_log_l = log_l
+    _belief_image(warm)
 
 
 def _belief_image(loc: _Localizer) -> np.ndarray:
