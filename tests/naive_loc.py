@@ -413,3 +413,27 @@ def mean_threshold(polar):  # type: ignore[no-untyped-def]
         return np.array(polar, dtype=float)
     mean = statistics.fmean(active)
     return np.array([0.0 if v < mean else v for v in polar])
+
+
+def nearest_node(lattice_index, node_xy, ox, oy, spacing, x, y):  # type: ignore[no-untyped-def]
+    """Twin of ``hybrid_map.nearest_node``: every node within 3 lattice rings, nearest of the first ring that
+    holds any (the lattice point itself first)."""
+    ci, ri = round((x - ox) / spacing), round((y - oy) / spacing)
+    lh, lw = lattice_index.shape
+    if 0 <= ri < lh and 0 <= ci < lw and lattice_index[ri, ci] >= 0:
+        return int(lattice_index[ri, ci])
+    for radius in range(4):
+        ring = [
+            int(lattice_index[r, c])
+            for r in range(ri - radius, ri + radius + 1)
+            for c in range(ci - radius, ci + radius + 1)
+            if max(abs(r - ri), abs(c - ci)) == radius
+            and 0 <= r < lh
+            and 0 <= c < lw
+            and lattice_index[r, c] >= 0
+        ]
+        if ring:
+            return min(
+                ring, key=lambda m: ((node_xy[m, 0] - x) ** 2 + (node_xy[m, 1] - y) ** 2, ring.index(m))
+            )
+    return -1

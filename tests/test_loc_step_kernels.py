@@ -7,11 +7,17 @@ from __future__ import annotations
 
 import math
 
+import naive_loc
 import numpy as np
 import pytest
 
 from histloc_cli.localize import gating, histograms, imm, local_grid, ovt, step_kernels
-from histloc_cli.localize.hybrid_map import HybridMap, HybridMapParams, build_hybrid_map_from_params
+from histloc_cli.localize.hybrid_map import (
+    HybridMap,
+    HybridMapParams,
+    build_hybrid_map_from_params,
+    nearest_node,
+)
 from histloc_cli.maps import GridMap
 
 N_CASES = 200
@@ -68,8 +74,8 @@ def test_observe_equals_place_build_polar(threshold: bool) -> None:
         states = np.empty((n, n), dtype=np.int8)
         polar = np.empty(sectors)
         count = step_kernels.observe(
-            w["sensor_odom"], w["robot"], heading, w["range"], w["half"], w["echo"], *_grid_args(n, res),
-            tables.d, tables.k0, tables.k1, threshold, True, placed, states, polar,
+            w["sensor_odom"], w["robot"], heading, w["range"], w["half"], w["echo"], _grid_args(n, res),
+            (tables.d, tables.k0, tables.k1), threshold, True, placed, states, polar,
         )  # fmt: skip
         np.testing.assert_array_equal(placed, np.stack([x, y, yaw]))
         np.testing.assert_array_equal(states, want_states)
@@ -137,7 +143,7 @@ def test_map_reference_polar_equals_expected_ranges_and_grid() -> None:
             nz = step_kernels.map_reference_polar(
                 hmap.occupancy, hmap.origin_x_m, hmap.origin_y_m, hmap.params.resolution_m,
                 np.stack([x, y, yaw]), float(est[0]), float(est[1]), w["half"], w["range_max"], n_sub,
-                *_grid_args(n, res), tables.d, tables.k0, tables.k1, True, got,
+                _grid_args(n, res), (tables.d, tables.k0, tables.k1), True, got,
             )  # fmt: skip
             np.testing.assert_array_equal(got, want)
             assert nz == np.count_nonzero(want)
@@ -183,17 +189,17 @@ def test_weighted_histograms_equal_xy_histograms_times_weights() -> None:
         np.testing.assert_array_equal(hy, wy * w[None, :])
 
 
-def test_nearest_node_equals_hybrid_map_method() -> None:
+def test_nearest_node_matches_naive() -> None:
     gen = np.random.default_rng(106)
     for _ in range(10):
         hmap = _small_hybrid_map(gen)
         lo = np.array([hmap.origin_x_m, hmap.origin_y_m]) - 1.0
         hi = lo + np.array(hmap.occupancy.shape[::-1]) * hmap.params.resolution_m + 2.0
+        ox, oy = hmap.lattice_origin_m
+        sp = hmap.params.node_spacing_m
         for x, y in gen.uniform(lo, hi, (300, 2)):
-            ox, oy = hmap.lattice_origin_m
-            got = step_kernels.nearest_node(
-                hmap.lattice_index, hmap.node_xy_m, ox, oy, hmap.params.node_spacing_m, x, y
-            )
+            got = nearest_node(hmap.lattice_index, hmap.node_xy_m, ox, oy, sp, x, y)
+            assert got == naive_loc.nearest_node(hmap.lattice_index, hmap.node_xy_m, ox, oy, sp, x, y)
             assert got == hmap.nearest_node(float(x), float(y))
 
 
@@ -218,9 +224,9 @@ def test_window_match_equals_gate_node_match_and_ellipse() -> None:
             gate, kappa, subcell = float(gen.uniform(2, 12)), float(gen.uniform(1, 10)), bool(case % 2)
             out = np.empty(6)
             inside = step_kernels.window_match(
-                node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, hmap.lattice_origin_m[0],
-                hmap.lattice_origin_m[1], hmap.params.node_spacing_m, hx, hy, xp, S, widen, pad, res,
-                gate, 1, pad, subcell, kappa, 0.05, 1.0, 1e-4, out,
+                (node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, *hmap.lattice_origin_m,
+                 hmap.params.node_spacing_m), hx, hy, xp, S, widen,
+                (pad, res, gate, 1, pad, subcell, kappa, 0.05, 1.0), 1e-4, out,
             )  # fmt: skip
             node = hmap.nearest_node(float(xp[0]), float(xp[1]))
             if node < 0:
@@ -381,9 +387,9 @@ def test_search_step_equals_the_step_by_step_hypothesis_loop() -> None:
             log_l = np.empty(h)
             ox, oy = hmap.lattice_origin_m
             step_kernels.search_step(
-                x, P, mu, trans, u, q, R0, node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m,
-                ox, oy,
-                hmap.params.node_spacing_m, hx, hy, pad, res, 9.0, 1, pad, True, kappa, sigma, sigma_max,
+                x, P, mu, trans, u, q, R0,
+                (node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, ox, oy,
+                 hmap.params.node_spacing_m), hx, hy, (pad, res, 9.0, 1, pad, True, kappa, sigma, sigma_max),
                 laplace, scale2, *got, log_l,
             )  # fmt: skip
             np.testing.assert_array_equal(log_l, want_l)

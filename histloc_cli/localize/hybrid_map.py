@@ -81,34 +81,50 @@ class HybridMap:
 
     def nearest_node(self, x_m: float, y_m: float) -> int:
         """Id of the node nearest to (x, y) [m] (searching the lattice outwards); -1 if there is none near."""
-        sp = self.params.node_spacing_m
-        ci = int(round((x_m - self.lattice_origin_m[0]) / sp))
-        ri = int(round((y_m - self.lattice_origin_m[1]) / sp))
-        lh, lw = self.lattice_index.shape
-        if 0 <= ri < lh and 0 <= ci < lw:
-            # radius 0 holds one lattice point: a node there is the answer (the usual case while tracking)
-            node0 = int(self.lattice_index[ri, ci])
-            if node0 >= 0:
-                return node0
-        best = -1
-        best_d2 = math.inf
-        for radius in range(0, 4):
-            for r in range(ri - radius, ri + radius + 1):
-                for c in range(ci - radius, ci + radius + 1):
-                    if max(abs(r - ri), abs(c - ci)) != radius or not (0 <= r < lh and 0 <= c < lw):
-                        continue
-                    node = int(self.lattice_index[r, c])
-                    if node < 0:
-                        continue
-                    d2 = (self.node_xy_m[node, 0] - x_m) ** 2 + (self.node_xy_m[node, 1] - y_m) ** 2
-                    if d2 < best_d2:
-                        best, best_d2 = node, d2
-            if best >= 0:
-                return best
-        return best
+        ox, oy = self.lattice_origin_m
+        return int(
+            nearest_node(self.lattice_index, self.node_xy_m, ox, oy, self.params.node_spacing_m, x_m, y_m)
+        )
 
 
 # ------------------------------------------------------------------------------------------- kernels
+
+
+@njit
+def nearest_node(
+    lattice_index: np.ndarray,
+    node_xy_m: np.ndarray,
+    ox: float,
+    oy: float,
+    spacing_m: float,
+    x_m: float,
+    y_m: float,
+) -> int:
+    """Id of the node nearest to (x, y) [m]: the lattice point there if it holds a node (the usual case
+    while tracking), else the nearest node of the first ring (up to 3 out) that holds any; -1 if none."""
+    ci = int(np.rint((x_m - ox) / spacing_m))
+    ri = int(np.rint((y_m - oy) / spacing_m))
+    lh, lw = lattice_index.shape
+    if 0 <= ri < lh and 0 <= ci < lw:
+        node0 = lattice_index[ri, ci]
+        if node0 >= 0:
+            return int(node0)
+    best = -1
+    best_d2 = math.inf
+    for radius in range(0, 4):
+        for r in range(ri - radius, ri + radius + 1):
+            for c in range(ci - radius, ci + radius + 1):
+                if max(abs(r - ri), abs(c - ci)) != radius or not (0 <= r < lh and 0 <= c < lw):
+                    continue
+                node = lattice_index[r, c]
+                if node < 0:
+                    continue
+                d2 = (node_xy_m[node, 0] - x_m) ** 2 + (node_xy_m[node, 1] - y_m) ** 2
+                if d2 < best_d2:
+                    best, best_d2 = int(node), d2
+        if best >= 0:
+            return best
+    return best
 
 
 @njit

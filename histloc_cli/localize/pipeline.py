@@ -160,6 +160,15 @@ class _Localizer:
             np.empty((n_nodes, length, 3), dtype=np.int16),
             np.zeros(n_nodes, dtype=np.bool_),
         )
+        # the arguments every windowed match takes (step_kernels.window_match, tracking_step, search_step):
+        # the hybrid map's histograms and lattice, then the gate and eq. 2 settings
+        g, ic = cfg.gating, cfg.imm
+        ox, oy = hmap.lattice_origin_m
+        self._map_args = (self.node_hx, self.node_hy, *self.major, hmap.lattice_index, hmap.node_xy_m, ox, oy,
+                          hmap.params.node_spacing_m)  # fmt: skip
+        self._match_args = (self.pad, self.res, g.gate_chi2, g.min_gate_cells, g.max_gate_cells,
+                            cfg.match.subcell, self.kappa, ic.measurement_sigma_m,
+                            ic.measurement_sigma_max_m)  # fmt: skip
         self.hyps = HypothesisSet(self.n_models)
         self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
         self.fused_steps = FUSED_STEPS
@@ -198,39 +207,13 @@ class _Localizer:
         self, hx: np.ndarray, hy: np.ndarray, xp: np.ndarray, S: np.ndarray, widen: int = 1
     ) -> _Match | None:
         """Best eq. 1 match of the node nearest xp within the (widened) validation box around xp."""
-        g = self.cfg.gating
         imm_cfg = self.cfg.imm
         if self.cfg.match.tracking_reference == TrackingReference.raycast:
             return self._match_raycast(hx, hy, xp, S, widen)
         out = self._match_out
         # the box of the validation ellipse (a redraw widens it, never past the cube P of max_gate_cells),
         # the nearest node, eq. 1 over the box per axis, the ellipse test: one compiled call
-        inside = window_match(
-            self.node_hx,
-            self.node_hy,
-            *self.major,
-            self.hmap.lattice_index,
-            self.hmap.node_xy_m,
-            self.hmap.lattice_origin_m[0],
-            self.hmap.lattice_origin_m[1],
-            self.hmap.params.node_spacing_m,
-            hx,
-            hy,
-            xp,
-            S,
-            widen,
-            self.pad,
-            self.res,
-            g.gate_chi2,
-            g.min_gate_cells,
-            g.max_gate_cells,
-            self.cfg.match.subcell,
-            self.kappa,
-            imm_cfg.measurement_sigma_m,
-            imm_cfg.measurement_sigma_max_m,
-            self.scale**2,
-            out,
-        )
+        inside = window_match(self._map_args, hx, hy, xp, S, widen, self._match_args, self.scale**2, out)
         if math.isnan(out[0]):  # no node near xp
             return None
         sigma = out[4:6].copy() if imm_cfg.laplace_noise else np.full(2, imm_cfg.measurement_sigma_m)
@@ -282,7 +265,7 @@ class _Localizer:
     def _search_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> np.ndarray:
         """The general path's hypothesis loop while searching globally, in one compiled call
         (:func:`step_kernels.search_step`; the same numbers, tested); returns the log-likelihoods (H,)."""
-        cfg, g, st = self.cfg, self.cfg.gating, self.hyps.state
+        cfg, st = self.cfg, self.hyps.state
         h = len(self.hyps)
         x_out, P_out, mu_out = np.empty_like(st.x), np.empty_like(st.P), np.empty_like(st.mu)
         xc, Pc, log_l = np.empty((h, 2)), np.empty((h, 2, 2)), np.empty(h)
@@ -294,25 +277,10 @@ class _Localizer:
             u,
             self.q_floor + self.q_per_m * dist_m,
             self.R,
-            self.node_hx,
-            self.node_hy,
-            *self.major,
-            self.hmap.lattice_index,
-            self.hmap.node_xy_m,
-            self.hmap.lattice_origin_m[0],
-            self.hmap.lattice_origin_m[1],
-            self.hmap.params.node_spacing_m,
+            self._map_args,
             hx,
             hy,
-            self.pad,
-            self.res,
-            g.gate_chi2,
-            g.min_gate_cells,
-            g.max_gate_cells,
-            cfg.match.subcell,
-            self.kappa,
-            cfg.imm.measurement_sigma_m,
-            cfg.imm.measurement_sigma_max_m,
+            self._match_args,
             cfg.imm.laplace_noise,
             self.scale**2,
             x_out,
@@ -344,25 +312,10 @@ class _Localizer:
             u,
             self.q_floor + self.q_per_m * dist_m,
             self.R,
-            self.node_hx,
-            self.node_hy,
-            *self.major,
-            self.hmap.lattice_index,
-            self.hmap.node_xy_m,
-            self.hmap.lattice_origin_m[0],
-            self.hmap.lattice_origin_m[1],
-            self.hmap.params.node_spacing_m,
+            self._map_args,
             hx,
             hy,
-            self.pad,
-            self.res,
-            g.gate_chi2,
-            g.min_gate_cells,
-            g.max_gate_cells,
-            cfg.match.subcell,
-            self.kappa,
-            cfg.imm.measurement_sigma_m,
-            cfg.imm.measurement_sigma_max_m,
+            self._match_args,
             cfg.imm.laplace_noise,
             self.scale**2,
             g.feasible_ratio,
@@ -756,8 +709,8 @@ def localize_inputs(
                 rng_used[lo_k:hi_k],
                 half_angle[lo_k:hi_k],
                 echo[lo_k:hi_k],
-                *grid_args,
-                *ovt_tables,
+                grid_args,
+                ovt_tables,
                 oc.mean_threshold,
                 want_polar,
                 placed,
@@ -780,8 +733,8 @@ def localize_inputs(
                     half_angle[lo_k:hi_k],
                     range_max[lo_k:hi_k],
                     oc.cone_rays,
-                    *grid_args,
-                    *ovt_tables,
+                    grid_args,
+                    ovt_tables,
                     oc.mean_threshold,
                     ref,
                 )
@@ -812,8 +765,8 @@ def localize_inputs(
                     rng_used[lo_k:hi_k],
                     half_angle[lo_k:hi_k],
                     echo[lo_k:hi_k],
-                    *grid_args,
-                    *ovt_tables,
+                    grid_args,
+                    ovt_tables,
                     oc.mean_threshold,
                     False,
                     np.empty((3, hi_k - lo_k)),
@@ -994,7 +947,7 @@ def _load_kernels(
     states = np.empty((n, n), dtype=np.int8)
     polar = np.empty(oc.sectors)
     sensor, robot, heading, rng, half, echo = window
-    observe(sensor, robot, heading, rng, half, echo, *grid_args, *ovt_tables, oc.mean_threshold, True, placed,
+    observe(sensor, robot, heading, rng, half, echo, grid_args, ovt_tables, oc.mean_threshold, True, placed,
             states, polar)  # fmt: skip
     ref = np.empty(oc.sectors)
     node_xy = hmap.node_xy_m
@@ -1009,8 +962,8 @@ def _load_kernels(
         window[4],
         range_max,
         oc.cone_rays,
-        *grid_args,
-        *ovt_tables,
+        grid_args,
+        ovt_tables,
         oc.mean_threshold,
         ref,
     )

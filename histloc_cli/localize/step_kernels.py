@@ -24,10 +24,10 @@ from histloc_cli.localize.histograms import (
     _node_match,
     _xy_histograms,
 )
-from histloc_cli.localize.hybrid_map import _cast_cones
+from histloc_cli.localize.hybrid_map import _cast_cones, nearest_node
 from histloc_cli.localize.imm import _combine, _mix_predict, _update
 from histloc_cli.localize.local_grid import _accumulate_cones, _classify
-from histloc_cli.localize.ovt import _mean_threshold, _ovt_polar_from_tables
+from histloc_cli.localize.ovt import _chi2_shifts, _mean_threshold, _ovt_polar_from_tables
 
 
 @njit
@@ -57,43 +57,30 @@ def _grid_and_polar(
     range_m: np.ndarray,
     half_angle_rad: np.ndarray,
     occupied_arc: np.ndarray,
-    n: int,
-    res_m: float,
-    arc_half_m: float,
-    logodds_occupied: float,
-    logodds_free: float,
-    occupied_threshold: float,
-    free_threshold: float,
-    ovt_d: np.ndarray,
-    ovt_k0: np.ndarray,
-    ovt_k1: np.ndarray,
+    grid: tuple,
+    ovt: tuple,
     threshold: bool,
     want_polar: bool,
     states: np.ndarray,
     polar: np.ndarray,
 ) -> int:
     """The local grid of readings already placed (``placed`` float64 (3, K): x, y, yaw relative to the
-    robot) and, when ``want_polar``, its OVT polar histogram; returns the occupied cell count used."""
+    robot) and, when ``want_polar``, its OVT polar histogram; returns the occupied cell count used.
+
+    ``grid`` = (n, res_m, arc_half_m, logodds_occupied, logodds_free, occupied_threshold, free_threshold),
+    the inverse sensor model's settings (:func:`local_grid.build_local_grid`); ``ovt`` = (d, k0, k1), the
+    tables of :class:`ovt.OvtTables` for that grid."""
+    n, res_m, arc_half_m, logodds_occupied, logodds_free, occupied_threshold, free_threshold = grid
     logodds = np.zeros((n, n), dtype=np.float64)
     _accumulate_cones(
-        placed[0],
-        placed[1],
-        placed[2],
-        range_m,
-        half_angle_rad,
-        occupied_arc,
-        n,
-        res_m,
-        arc_half_m,
-        logodds_occupied,
-        logodds_free,
-        logodds,
-    )
+        placed[0], placed[1], placed[2], range_m, half_angle_rad, occupied_arc, n, res_m, arc_half_m,
+        logodds_occupied, logodds_free, logodds,
+    )  # fmt: skip
     _classify(logodds, occupied_threshold, free_threshold, states)
     if not want_polar:
         return 0
     raw = np.empty(polar.shape[0], dtype=np.float64)
-    count = _ovt_polar_from_tables(states, ovt_d, ovt_k0, ovt_k1, polar.shape[0], raw)
+    count = _ovt_polar_from_tables(states, ovt[0], ovt[1], ovt[2], polar.shape[0], raw)
     if threshold:
         _mean_threshold(raw, polar)
     else:
@@ -109,16 +96,8 @@ def observe(
     range_m: np.ndarray,
     half_angle_rad: np.ndarray,
     occupied_arc: np.ndarray,
-    n: int,
-    res_m: float,
-    arc_half_m: float,
-    logodds_occupied: float,
-    logodds_free: float,
-    occupied_threshold: float,
-    free_threshold: float,
-    ovt_d: np.ndarray,
-    ovt_k0: np.ndarray,
-    ovt_k1: np.ndarray,
+    grid: tuple,
+    ovt: tuple,
     threshold: bool,
     want_polar: bool,
     placed: np.ndarray,
@@ -136,24 +115,7 @@ def observe(
     """
     _place(sensor_odom, robot_odom, heading, placed[0], placed[1], placed[2])
     return _grid_and_polar(
-        placed,
-        range_m,
-        half_angle_rad,
-        occupied_arc,
-        n,
-        res_m,
-        arc_half_m,
-        logodds_occupied,
-        logodds_free,
-        occupied_threshold,
-        free_threshold,
-        ovt_d,
-        ovt_k0,
-        ovt_k1,
-        threshold,
-        want_polar,
-        states,
-        polar,
+        placed, range_m, half_angle_rad, occupied_arc, grid, ovt, threshold, want_polar, states, polar
     )
 
 
@@ -169,16 +131,8 @@ def map_reference_polar(
     half_angle_rad: np.ndarray,
     range_max_m: np.ndarray,
     n_sub: int,
-    n: int,
-    res_m: float,
-    arc_half_m: float,
-    logodds_occupied: float,
-    logodds_free: float,
-    occupied_threshold: float,
-    free_threshold: float,
-    ovt_d: np.ndarray,
-    ovt_k0: np.ndarray,
-    ovt_k1: np.ndarray,
+    grid: tuple,
+    ovt: tuple,
     threshold: bool,
     polar: np.ndarray,
 ) -> int:
@@ -207,27 +161,9 @@ def map_reference_polar(
         r = exp_r[k] * map_res_m
         echo[k] = math.isfinite(r) and r < range_max_m[k] * 0.999
         rng[k] = r if echo[k] else 0.0
+    n = grid[0]
     states = np.empty((n, n), dtype=np.int8)
-    _grid_and_polar(
-        placed,
-        rng,
-        half_angle_rad,
-        echo,
-        n,
-        res_m,
-        arc_half_m,
-        logodds_occupied,
-        logodds_free,
-        occupied_threshold,
-        free_threshold,
-        ovt_d,
-        ovt_k0,
-        ovt_k1,
-        threshold,
-        True,
-        states,
-        polar,
-    )
+    _grid_and_polar(placed, rng, half_angle_rad, echo, grid, ovt, threshold, True, states, polar)
     sectors = polar.shape[0]
     nonzero = 0
     for i in range(sectors):
@@ -255,23 +191,15 @@ def matching_orientation(
     n = current.shape[0]
     alpha = 2.0 * math.pi / n
     m2 = 2 * max_shift + 1
+    shifts = np.empty(m2, dtype=np.int64)
+    for i in range(m2):
+        shifts[i] = (i - max_shift) % n
     chi = np.empty(m2, dtype=np.float64)
+    _chi2_shifts(current, reference, shifts, chi)  # eq. 6
     lo = math.inf
     for i in range(m2):
-        s = (i - max_shift) % n
-        acc = 0.0
-        for b in range(n):
-            j = b + s  # s in [0, n): (b + s) mod n without a division
-            h = current[j - n if j >= n else j]
-            g = reference[b]
-            tot = h + g
-            if tot == 0.0:
-                continue
-            diff = h - g
-            acc += diff * diff / tot
-        chi[i] = acc
-        if acc < lo:
-            lo = acc
+        if chi[i] < lo:
+            lo = chi[i]
     limit = lo + tie_tolerance * max(abs(lo), 1e-12)
     best = math.inf
     theta_m = theta_used_rad
@@ -295,42 +223,6 @@ def weighted_histograms(states: np.ndarray, w: np.ndarray, hx: np.ndarray, hy: n
     for j in range(hy.shape[0]):
         for ch in range(3):
             hy[j, ch] *= w[ch]
-
-
-@njit
-def nearest_node(
-    lattice_index: np.ndarray,
-    node_xy_m: np.ndarray,
-    ox: float,
-    oy: float,
-    spacing_m: float,
-    x_m: float,
-    y_m: float,
-) -> int:
-    """:meth:`hybrid_map.HybridMap.nearest_node` (the lattice searched outwards up to 3 rings); -1: none."""
-    ci = int(np.rint((x_m - ox) / spacing_m))
-    ri = int(np.rint((y_m - oy) / spacing_m))
-    lh, lw = lattice_index.shape
-    if 0 <= ri < lh and 0 <= ci < lw:
-        node0 = lattice_index[ri, ci]
-        if node0 >= 0:
-            return int(node0)
-    best = -1
-    best_d2 = math.inf
-    for radius in range(0, 4):
-        for r in range(ri - radius, ri + radius + 1):
-            for c in range(ci - radius, ci + radius + 1):
-                if max(abs(r - ri), abs(c - ci)) != radius or not (0 <= r < lh and 0 <= c < lw):
-                    continue
-                node = lattice_index[r, c]
-                if node < 0:
-                    continue
-                d2 = (node_xy_m[node, 0] - x_m) ** 2 + (node_xy_m[node, 1] - y_m) ** 2
-                if d2 < best_d2:
-                    best, best_d2 = int(node), d2
-        if best >= 0:
-            return best
-    return best
 
 
 @njit
@@ -360,47 +252,36 @@ def _node_major(
 
 @njit
 def window_match(
-    node_hx: np.ndarray,
-    node_hy: np.ndarray,
-    major_hx: np.ndarray,
-    major_hy: np.ndarray,
-    major_ok: np.ndarray,
-    lattice_index: np.ndarray,
-    node_xy_m: np.ndarray,
-    lattice_ox: float,
-    lattice_oy: float,
-    spacing_m: float,
+    maps: tuple,
     hx: np.ndarray,
     hy: np.ndarray,
     xp: np.ndarray,
     S: np.ndarray,
     widen: int,
-    pad: int,
-    res_m: float,
-    gate_chi2: float,
-    min_cells: int,
-    max_cells: int,
-    subcell: bool,
-    kappa: float,
-    sigma_min_m: float,
-    sigma_max_m: float,
+    match: tuple,
     scale2: float,
     out: np.ndarray,
 ) -> bool:
     """The windowed match of one hypothesis (``pipeline._Localizer.match_in_window``, node reference).
 
-    ``major_*`` are the node-major copies of :func:`_node_major`. The validation box of innovation
-    covariance S (2, 2) around the prediction xp (2,) (gating.py),
-    widened ``widen`` times but never past ``max_cells``, is searched at the node nearest xp (eq. 1).
+    ``maps`` = (node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox,
+    lattice_oy, spacing_m): the hybrid map's weighted histograms (L, 3, N), their node-major copies
+    (:func:`_node_major`) and the node lattice; ``match`` = (pad, res_m, gate_chi2, min_cells, max_cells,
+    subcell, kappa, sigma_min_m, sigma_max_m): the gate and eq. 2 settings (pipeline builds both once per
+    replay; :func:`tracking_step` and :func:`search_step` take the same two tuples). The validation box of
+    innovation covariance S (2, 2) around the prediction xp (2,) (gating.py), widened ``widen`` times but
+    never past ``max_cells``, is searched at the node nearest xp (eq. 1).
     Fills out float64 (6,): matched position x, y [m], score, score at the prediction, std x, y [m];
     returns whether the match lies inside the (widened) validation ellipse. Returns False with out[0] =
     nan when no node is near xp.
     """
+    node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lat_ox, lat_oy, spacing_m = maps
+    pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_min_m, sigma_max_m = match
     gx = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[0, 0], 0.0)) / res_m), min_cells), max_cells))
     gy = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[1, 1], 0.0)) / res_m), min_cells), max_cells))
     gx = min(gx * widen, max_cells)
     gy = min(gy * widen, max_cells)
-    node = nearest_node(lattice_index, node_xy_m, lattice_ox, lattice_oy, spacing_m, xp[0], xp[1])
+    node = nearest_node(lattice_index, node_xy_m, lat_ox, lat_oy, spacing_m, xp[0], xp[1])
     if node < 0:
         out[0] = math.nan
         return False
@@ -557,6 +438,28 @@ def _feasible(score: float, mean: float, count: int, ratio: float) -> bool:
 
 
 @njit
+def _accept(
+    m: np.ndarray,
+    laplace_noise: bool,
+    sigma_m: float,
+    i: int,
+    R: np.ndarray,
+    z: np.ndarray,
+    valid: np.ndarray,
+) -> None:
+    """Hypothesis i takes the match m (window_match's output) as its measurement: z[i], valid[i], and R[i]
+    scaled per column by the match's (Laplace) variance over sigma_m^2 (``R @ diag(d)``, pipeline's form)."""
+    for b in range(2):
+        d = (m[4 + b] if laplace_noise else sigma_m) / sigma_m
+        d2 = d * d
+        for a in range(2):
+            R[i, a, b] = R[i, a, b] * d2
+    z[i, 0] = m[0]
+    z[i, 1] = m[1]
+    valid[i] = True
+
+
+@njit
 def tracking_step(
     x: np.ndarray,
     P: np.ndarray,
@@ -565,27 +468,10 @@ def tracking_step(
     u: np.ndarray,
     q_sigma_m: np.ndarray,
     R0: np.ndarray,
-    node_hx: np.ndarray,
-    node_hy: np.ndarray,
-    major_hx: np.ndarray,
-    major_hy: np.ndarray,
-    major_ok: np.ndarray,
-    lattice_index: np.ndarray,
-    node_xy_m: np.ndarray,
-    lattice_ox: float,
-    lattice_oy: float,
-    spacing_m: float,
+    maps: tuple,
     hx: np.ndarray,
     hy: np.ndarray,
-    pad: int,
-    res_m: float,
-    gate_chi2: float,
-    min_cells: int,
-    max_cells: int,
-    subcell: bool,
-    kappa: float,
-    sigma_m: float,
-    sigma_max_m: float,
+    match: tuple,
     laplace_noise: bool,
     scale2: float,
     feasible_ratio: float,
@@ -611,6 +497,7 @@ def tracking_step(
     Returns TRACK_FAILED (outputs undefined) when the gate has now failed ``fail_updates`` times in a
     row, else TRACK_OK.
     """
+    sigma_m = match[7]
     n_m = mu.shape[1]
     xp_m = np.empty((1, n_m, 2))
     Pp_m = np.empty((1, n_m, 2, 2))
@@ -627,11 +514,7 @@ def tracking_step(
     z = np.zeros((1, 2))
     valid = np.zeros(1, dtype=np.bool_)
     m = np.empty(6)
-    inside = window_match(
-        node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox, lattice_oy,
-        spacing_m, hx, hy, xp[0], S, 1,
-        pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_m, sigma_max_m, scale2, m,
-    )  # fmt: skip
+    inside = window_match(maps, hx, hy, xp[0], S, 1, match, scale2, m)
     if math.isnan(m[0]):  # predicted off the map's free space: a missed gate
         monitor_counts[1] += 1
         if monitor_counts[1] >= fail_updates:
@@ -651,11 +534,7 @@ def tracking_step(
         m2 = np.empty(6)
         while not ok and widen <= redraw_attempts:
             widen += 1
-            window_match(
-                node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox,
-                lattice_oy, spacing_m, hx, hy, xp[0], S, widen, pad, res_m, gate_chi2, min_cells, max_cells,
-                subcell, kappa, sigma_m, sigma_max_m, scale2, m2,
-            )  # fmt: skip
+            window_match(maps, hx, hy, xp[0], S, widen, match, scale2, m2)
             if not math.isnan(m2[0]) and _feasible(m2[2], monitor_mean[0], monitor_counts[0], feasible_ratio):
                 m[:] = m2
                 ok = True
@@ -665,14 +544,7 @@ def tracking_step(
         if failed:
             return TRACK_FAILED
         if ok:
-            for b in range(2):
-                d = (m[4 + b] if laplace_noise else sigma_m) / sigma_m
-                d2 = d * d
-                for a in range(2):
-                    R[0, a, b] = R[0, a, b] * d2
-            z[0, 0] = m[0]
-            z[0, 1] = m[1]
-            valid[0] = True
+            _accept(m, laplace_noise, sigma_m, 0, R, z, valid)
     _update(xp_m, Pp_m, c, z, R, valid, x_out, P_out, mu_out)
     _combine(x_out, P_out, mu_out, xc, Pc)
     return TRACK_OK
@@ -687,27 +559,10 @@ def search_step(
     u: np.ndarray,
     q_sigma_m: np.ndarray,
     R0: np.ndarray,
-    node_hx: np.ndarray,
-    node_hy: np.ndarray,
-    major_hx: np.ndarray,
-    major_hy: np.ndarray,
-    major_ok: np.ndarray,
-    lattice_index: np.ndarray,
-    node_xy_m: np.ndarray,
-    lattice_ox: float,
-    lattice_oy: float,
-    spacing_m: float,
+    maps: tuple,
     hx: np.ndarray,
     hy: np.ndarray,
-    pad: int,
-    res_m: float,
-    gate_chi2: float,
-    min_cells: int,
-    max_cells: int,
-    subcell: bool,
-    kappa: float,
-    sigma_m: float,
-    sigma_max_m: float,
+    match: tuple,
     laplace_noise: bool,
     scale2: float,
     x_out: np.ndarray,
@@ -723,6 +578,8 @@ def search_step(
     combination. Fills the new state (x_out (H, M, 2), P_out, mu_out), its combination (xc, Pc) and each
     hypothesis's log-likelihood log_l (H,): kappa log of its best score (inside the region) or of the score
     at its prediction (outside), kappa log 1e-6 where no node is near."""
+    kappa = match[6]
+    sigma_m = match[7]
     n_h, n_m = mu.shape
     xp_m = np.empty((n_h, n_m, 2))
     Pp_m = np.empty((n_h, n_m, 2, 2))
@@ -740,23 +597,12 @@ def search_step(
             for b in range(2):
                 R[i, a, b] = R0[a, b]
                 S[a, b] = Pp[i, a, b] + R0[a, b]
-        inside = window_match(
-            node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox, lattice_oy,
-            spacing_m, hx, hy, xp[i], S, 1, pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa,
-            sigma_m, sigma_max_m, scale2, m,
-        )  # fmt: skip
+        inside = window_match(maps, hx, hy, xp[i], S, 1, match, scale2, m)
         if math.isnan(m[0]):  # predicted off the map's free space: no node to match against
             log_l[i] = kappa * math.log(1e-6)
             continue
         if inside:
-            for b in range(2):
-                d = (m[4 + b] if laplace_noise else sigma_m) / sigma_m
-                d2 = d * d
-                for a in range(2):
-                    R[i, a, b] = R[i, a, b] * d2
-            z[i, 0] = m[0]
-            z[i, 1] = m[1]
-            valid[i] = True
+            _accept(m, laplace_noise, sigma_m, i, R, z, valid)
             log_l[i] = kappa * math.log(max(m[2], 1e-12))
         else:
             log_l[i] = kappa * math.log(max(m[3], 1e-12))
