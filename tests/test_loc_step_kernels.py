@@ -395,3 +395,29 @@ def test_search_step_equals_the_step_by_step_hypothesis_loop() -> None:
             np.testing.assert_array_equal(log_l, want_l)
             for g, wv in zip(got, [want.x, want.P, want.mu, *want.combined()], strict=True):
                 np.testing.assert_array_equal(g, wv)
+
+
+def test_belief_kernels_equal_the_numpy_formulation() -> None:
+    gen = np.random.default_rng(112)
+    for case in range(N_CASES):
+        lh, lw = int(gen.integers(1, 40)), int(gen.integers(1, 40))
+        img = np.where(gen.random((lh, lw)) < 0.5, 0.0, gen.random((lh, lw)))
+        h = int(gen.integers(0, 8))
+        ox, oy, sp = float(gen.uniform(-5, 5)), float(gen.uniform(-5, 5)), float(gen.choice([0.25, 0.5]))
+        # positions inside, outside (clamped) and exactly half-way between lattice points
+        xy = np.column_stack([ox + gen.uniform(-2, lw * sp + 2, h), oy + gen.uniform(-2, lh * sp + 2, h)])
+        if case % 4 == 0 and h:
+            xy[0] = (ox + 1.5 * sp, oy + 0.5 * sp)
+        mass = gen.dirichlet(np.ones(h)) if h else np.zeros(0)
+        want = img.copy()
+        ci = np.clip(np.round((xy[:, 0] - ox) / sp).astype(np.int64), 0, lw - 1)
+        ri = np.clip(np.round((xy[:, 1] - oy) / sp).astype(np.int64), 0, lh - 1)
+        np.add.at(want, (ri, ci), mass)
+        got = img.copy()
+        step_kernels.belief_add_hypotheses(got, xy, mass, ox, oy, sp)
+        np.testing.assert_array_equal(got, want)
+        tot = float(want.sum()) if case % 7 else 0.0
+        q = np.empty((lh, lw), dtype=np.int8)
+        step_kernels.belief_quantize(want, tot, q)
+        scaled = want / tot if tot > 0 else want
+        np.testing.assert_array_equal(q, np.clip(np.round(scaled * 100.0), 0, 100).astype(np.int8))
