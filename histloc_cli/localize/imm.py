@@ -48,6 +48,15 @@ class ImmState:
         mu = np.full((h, n_models), 1.0 / n_models)
         return cls(x, P, mu)
 
+    @classmethod
+    def with_combination(
+        cls, x: np.ndarray, P: np.ndarray, mu: np.ndarray, xc: np.ndarray, Pc: np.ndarray
+    ) -> ImmState:
+        """A state whose combination (step 4: xc (H, 2), Pc (H, 2, 2)) a kernel already computed."""
+        state = cls(x, P, mu)
+        state._combined = (xc, Pc)
+        return state
+
     def select(self, keep: np.ndarray) -> ImmState:
         return ImmState(self.x[keep].copy(), self.P[keep].copy(), self.mu[keep].copy())
 
@@ -209,9 +218,7 @@ def mix_predict(
         xc,
         Pc,
     )
-    out = ImmState(x, P, state.mu.copy())
-    out._combined = (xc, Pc)
-    return out, c
+    return ImmState.with_combination(x, P, state.mu.copy(), xc, Pc), c
 
 
 @njit

@@ -290,8 +290,7 @@ class _Localizer:
             Pc,
             log_l,
         )
-        self.hyps.state = imm.ImmState(x_out, P_out, mu_out)
-        self.hyps.state._combined = (xc, Pc)
+        self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
         return log_l
 
     def _tracking_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> bool:
@@ -333,8 +332,7 @@ class _Localizer:
         mon.mean, mon.count, mon.fails = float(mean[0]), int(counts[0]), int(counts[1])
         if status != TRACK_OK:
             return False
-        self.hyps.state = imm.ImmState(x_out, P_out, mu_out)
-        self.hyps.state._combined = (xc, Pc)
+        self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
         return True
 
     def global_step(self, hx: np.ndarray, hy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
