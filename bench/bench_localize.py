@@ -4,9 +4,10 @@
 
 1. global step: eq. 1 for 1000 nodes x +-30 cell shifts x (x and y), serial and parallel kernels
    (target <= 5 ms);
-2. whole replay (MCAP reading included, median of N runs, ``bench_localize.py N``, default 5) of the real
-   simulator's paper_office log and of a synthetic sonar run in data/paper_office.world: times real time
-   and updates per second (targets >= 1000x, >= 2000 /s);
+2. whole replay (MCAP reading included) of the real simulator's paper_office log (3 interleaved rounds of
+   N runs, ``bench_localize.py N``, default 5; medians over all) and of a synthetic sonar run in
+   data/paper_office.world (median of N): times real time and updates per second (targets >= 1000x,
+   >= 2000 /s);
 3. tracking cost per update on the 18 x 55 m office and on a 100 x 100 m map holding the same office
    (target: flat).
 """
@@ -83,41 +84,53 @@ def _median_replay_s(path: Path, cfg: LocalizerConfig, runs: int) -> tuple[float
     return statistics.median(times), len(out.pose_t_ns)
 
 
-def bench_paper_office(runs: int) -> None:
+def bench_paper_office(runs: int, rounds: int = 3) -> None:
     """Whole replay of the real simulator's paper_office log (seed 1): the run the targets are stated on;
-    then the same with the estimates written to MCAP (``histloc localize`` without process start-up), and
-    with the hypotheses' position update on the general (step-by-step) path instead of the fused kernels."""
+    the same with the estimates written to MCAP (``histloc localize`` without process start-up), and with
+    the hypotheses' position update on the general (step-by-step) path instead of the fused kernels.
+
+    The three are measured in ``rounds`` interleaved rounds of ``runs`` replays each, and the medians are
+    taken over all rounds: this machine has slow spells of a minute or so, which would otherwise land on
+    whichever variant happened to run then. The per-round medians are printed too.
+    """
     from histloc_cli.localize import pipeline
     from histloc_cli.log.writer import write_localization, write_simulation
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
+    times: dict[str, list[list[float]]] = {"fused": [], "written": [], "general": []}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "paper_office.mcap"
         rec = simulate(load_scenario(ROOT / "scenarios" / "paper_office.yaml"), seed=1)
         write_simulation(rec, path)
-        wall, n_upd = _median_replay_s(path, LocalizerConfig(), runs)
-        times = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            write_localization(localize(path, config=LocalizerConfig()), Path(tmp) / "loc.mcap")
-            times.append(time.perf_counter() - t0)
-        wall_w = statistics.median(times)
-        pipeline.FUSED_STEPS = False
-        try:
-            wall_g, _ = _median_replay_s(path, LocalizerConfig(), runs)
-        finally:
-            pipeline.FUSED_STEPS = True
+        n_upd = len(localize(path, config=LocalizerConfig()).pose_t_ns)  # hybrid map cached, kernels loaded
+        for _ in range(rounds):
+            for kind in times:
+                pipeline.FUSED_STEPS = kind != "general"
+                got = []
+                for _ in range(runs):
+                    t0 = time.perf_counter()
+                    out = localize(path, config=LocalizerConfig())
+                    if kind == "written":
+                        write_localization(out, Path(tmp) / "loc.mcap")
+                    got.append(time.perf_counter() - t0)
+                times[kind].append(got)
+        pipeline.FUSED_STEPS = True
     d = rec.duration_s
+    med = {k: statistics.median([t for r in v for t in r]) for k, v in times.items()}
+    per_round = ", ".join(f"{statistics.median(r):.3f}" for r in times["fused"])
+    wall = med["fused"]
     print(
-        f"replay paper_office seed 1 (real simulator, MCAP read included), median of {runs}: "
+        f"replay paper_office seed 1 (real simulator, MCAP read included), median of {rounds} x {runs}: "
         f"{d:.0f} s simulated, {wall:.3f} s -> {d / wall:.0f}x real time, "
-        f"{n_upd / wall:.0f} updates/s, {rec.sonar_t_ns.size / wall:.0f} sonar readings/s"
+        f"{n_upd / wall:.0f} updates/s, {rec.sonar_t_ns.size / wall:.0f} sonar readings/s "
+        f"(round medians {per_round} s)"
     )
-    print(f"  with the estimates written to MCAP: {wall_w:.3f} s -> {d / wall_w:.0f}x real time")
+    w = med["written"]
+    print(f"  with the estimates written to MCAP: {w:.3f} s -> {d / w:.0f}x real time")
     print(
-        f"  position update on the general path (FUSED_STEPS off): {wall_g:.3f} s -> {d / wall_g:.0f}x "
-        f"real time (fused kernels x{wall_g / wall:.2f})"
+        f"  position update on the general path (FUSED_STEPS off): {med['general']:.3f} s -> "
+        f"{d / med['general']:.0f}x real time (fused kernels x{med['general'] / wall:.2f})"
     )
 
 
