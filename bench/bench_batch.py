@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/bench_batch.py                        # scenarios/paper_office.yaml, 24 seeds
+    .venv/bin/python bench/bench_batch.py                        # scenarios/paper_office.yaml, 48 seeds
     .venv/bin/python bench/bench_batch.py --scenario scenarios/smoke.yaml --seeds 8
     .venv/bin/python bench/bench_batch.py --synthetic            # executor only: a fixed CPU-bound case
 
@@ -11,9 +11,11 @@ batch with ``workers=1`` and with ``workers=2`` (cache off), ``--repeats`` times
 median wall times, the per-case medians and the speed-up (ratio of the medians). The worker processes are
 started inside the measured time (as ``histloc regress`` does).
 The machine's load average is printed too: on a shared 2-core machine other work lowers the ratio.
-Each worker pays about 1 s of start-up (imports, numba cache load) that one worker pays once: the default of
-24 cases is the size of a small suite (``histloc regress --seeds 10`` runs 60); measured on paper_office on a
-quiet machine, 12 cases gave 1.70x, 30 cases 1.87x.
+Each worker pays about 1.3 s of fixed cost (imports, loading the compiled kernels in its first case) that
+one worker pays once, so the ratio grows with the batch. Measured on paper_office (2026-12-13, after the
+localizer became 1.75x faster, cases 0.55 s): 24 cases 1.72-1.90x across four runs, 48 cases 1.94x; at the
+first stop (cases 0.82 s) 12 cases gave 1.70x, 24 1.87-1.93x, 30 1.87x. The default of 48 cases is about the
+work of the first stop's 24, and smaller than the suite ``histloc regress --seeds 10`` runs (60 cases).
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ def _measure(scenario: Path, *, seeds: list[int], workers: int, synthetic: bool)
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper_office.yaml")
-    parser.add_argument("--seeds", type=int, default=24, help="cases per measurement (seeds 0..N-1)")
+    parser.add_argument("--seeds", type=int, default=48, help="cases per measurement (seeds 0..N-1)")
     parser.add_argument("--repeats", type=int, default=2, help="measurements per worker count, interleaved")
     parser.add_argument("--synthetic", action="store_true", help="a fixed CPU-bound case, not the stages")
     args = parser.parse_args()
