@@ -41,7 +41,7 @@ from reference_raycast import (  # noqa: E402  (the pre-speed-up kernel, kept wi
     _cast_rays_reference_serial,
 )
 
-INTEL_MAP = Path(__file__).resolve().parents[2] / "shared" / "maps" / "intel_lab_gfs.yaml"
+INTEL_MAP = Path(__file__).resolve().parents[1] / "data" / "maps" / "intel_lab_gfs.yaml"
 
 
 @njit

@@ -1,12 +1,12 @@
 # A real floor map: the Intel Research Lab (Seattle) occupancy grid from the GMapping-corrected public laser
-# data set (D. Haehnel), shipped in shared/maps. One lap of its ring corridor with a detour into a room.
+# data set (D. Haehnel), shipped in data/maps. One lap of its ring corridor with a detour into a room.
 schema_version: 1
 name: intel_lab
 description: >-
   Global localization on a real laser-built map: one lap round the Intel lab's ring corridor
   (counter-clockwise seen from above: north, east, south, west), with a detour into the north-west room.
 map:
-  file: ../../shared/maps/intel_lab_gfs.yaml
+  file: ../data/maps/intel_lab_gfs.yaml
 seed: 1
 duration_s: 240
 start: {x_m: -6.5, y_m: -7.3, yaw_deg: 90}

@@ -13,17 +13,16 @@ from click.testing import CliRunner
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 DATA_DIR = REPO_ROOT / "data"
-# shared/ sits beside the project (in the work tree and in CI's fresh clone alike)
-SHARED_DIR = REPO_ROOT.parent / "shared"
+# real floor maps and recorded data sets ship in the repository (data/maps, data/datasets)
+MAPS_DIR = DATA_DIR / "maps"
+DATASETS_DIR = DATA_DIR / "datasets"
+INTEL_MAP = MAPS_DIR / "intel_lab_gfs.yaml"
 
 
 @pytest.fixture()
 def shared_maps() -> Path:
-    """Folder of the real floor maps (``shared/maps``); skips the test when it is absent."""
-    folder = SHARED_DIR / "maps"
-    if not folder.is_dir():
-        pytest.skip(f"shared maps not found at {folder}")
-    return folder
+    """Folder of the real floor maps shipped in ``data/maps``."""
+    return MAPS_DIR
 
 
 @pytest.fixture()

@@ -26,7 +26,7 @@ NAMES = [p.stem for p in SHIPPED]
 
 
 def _map_missing(path: Path) -> Path | None:
-    """The map a shipped scenario names, if that file is absent (intel_lab reads ../shared/maps in place)."""
+    """The map a shipped scenario names, if that file is absent (every map ships in data/)."""
     import yaml
 
     ref = Path(str(yaml.safe_load(path.read_text())["map"]["file"]))
@@ -37,7 +37,7 @@ def _map_missing(path: Path) -> Path | None:
 def _skip_without_map(path: Path) -> None:
     missing = _map_missing(path)
     if missing is not None:
-        pytest.skip(f"{missing} not found (shared/ must sit beside the project)")
+        pytest.fail(f"{missing} not found: every scenario's map must ship in the repository")
 
 #: Goals, start and kidnap targets keep at least this distance from anything not free [m].
 MIN_CLEARANCE_M = 0.4
@@ -165,9 +165,9 @@ def test_kidnapping_happens_mid_run(loaded: dict[str, tuple[LoadedScenario, Grid
     assert sc.scenario.expect.get("histloc.recovered") is True
 
 
-def test_intel_lab_uses_the_shared_map(loaded: dict[str, tuple[LoadedScenario, GridMap]]) -> None:
+def test_intel_lab_uses_the_shipped_map(loaded: dict[str, tuple[LoadedScenario, GridMap]]) -> None:
     sc, grid = loaded["intel_lab"]
-    assert sc.scenario.map.file == "../../shared/maps/intel_lab_gfs.yaml"
+    assert sc.scenario.map.file == "../data/maps/intel_lab_gfs.yaml"
     assert (grid.width, grid.height) == (865, 789)
 
 

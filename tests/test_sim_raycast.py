@@ -184,7 +184,7 @@ def test_kernel_identical_to_reference_on_random_maps() -> None:
 
 def test_kernel_identical_to_reference_on_intel_map() -> None:
     """1 M rays from random free cells of the Intel lab map at 5 m, 250 k at 20 m: identical ranges, faces."""
-    path = Path(__file__).resolve().parents[2] / "shared" / "maps" / "intel_lab_gfs.yaml"
+    path = Path(__file__).resolve().parents[1] / "data" / "maps" / "intel_lab_gfs.yaml"
     if not path.exists():
         pytest.skip(f"{path} is not available")
     grid = load_map(path)

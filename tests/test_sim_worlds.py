@@ -2,7 +2,7 @@
 
 The worlds follow the shipped style (``histloc-world 1`` text): an 18 x 55 m office like the paper's test
 environment (rooms off a central corridor, 0.9 m doors, furniture, pillars), a small two-room world for
-the quick tests, and the real Intel lab map read in place from ``/work/shared/maps``.
+the quick tests, and the real Intel lab map shipped in ``data/maps``.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ pillar 7.5 2.5 0.3
 
 SMALL_GOALS = [(7.5, 6.0), (2.0, 2.0), (8.5, 1.2)]
 
-INTEL_MAP = Path(__file__).resolve().parents[2] / "shared" / "maps" / "intel_lab_gfs.yaml"
+INTEL_MAP = Path(__file__).resolve().parents[1] / "data" / "maps" / "intel_lab_gfs.yaml"
 INTEL_GOALS = [(2.0, -19.0), (12.8, -12.0), (8.0, 0.0), (-6.0, -12.0)]
 
 
@@ -187,7 +187,6 @@ def test_small_world_every_goal_reached_from_every_heading(tmp_path: Path) -> No
         _drive_to_all_goals(loaded, SMALL_GOALS)
 
 
-@pytest.mark.skipif(not INTEL_MAP.is_file(), reason="the shared Intel lab map is not available")
 def test_intel_lab_every_goal_reached_without_touching_a_wall(tmp_path: Path) -> None:
     loaded = write_scenario(
         tmp_path,
@@ -267,8 +266,6 @@ def test_event_after_the_end_and_unknown_transducer(tmp_path: Path) -> None:
 
 
 def test_intel_map_loads_in_place() -> None:
-    if not INTEL_MAP.is_file():
-        pytest.skip("the shared Intel lab map is not available")
     grid = load_map(INTEL_MAP)
     assert grid.resolution_m == pytest.approx(0.05)
 
