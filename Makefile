@@ -14,19 +14,24 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 HISTLOC := $(BIN)/histloc
 
-.PHONY: help venv demo test lint bench regress regress-ci schema clean distclean
+.PHONY: help venv warmup demo test lint bench regress regress-ci schema clean distclean
 
 help:  ## list the targets
-	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | expand -t 12
+	@grep -E '^[a-z][a-z0-9_-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | expand -t 12
 
-venv: $(STAMP)  ## create .venv and install histloc with its dev tools (only when pyproject.toml changed)
+venv: $(STAMP)  ## create .venv, install histloc with its dev tools, compile its kernels (when pyproject.toml changed)
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
 		{ echo "error: histloc needs Python >= 3.11; set PYTHON=/path/to/python3.11" >&2; exit 2; }
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@echo "compiling histloc's numba kernels once (about a minute; later runs load them from the cache)"
+	$(BIN)/python -m histloc_cli.warmup || echo "warning: the warm-up failed; kernels compile on first use" >&2
 	touch $@
+
+warmup: $(STAMP)  ## compile every numba kernel again (after an upgrade of numba, or with NUMBA_CACHE_DIR set)
+	$(BIN)/python -m histloc_cli.warmup
 
 demo: $(STAMP)  ## simulate, localize and report the paper's office scenario into demo/
 	$(HISTLOC) run scenarios/paper_office.yaml -o demo --seed 7
@@ -52,8 +57,8 @@ bench: $(STAMP)  ## run every bench/bench_*.py; output also in bench/results.txt
 regress: $(STAMP)  ## every scenario x 10 seeds, expectations checked (out/regress/)
 	$(HISTLOC) regress --seeds 10
 
-regress-ci: $(STAMP)  ## the small regression subset CI runs: smoke x 3 seeds, JUnit in out/ci/junit.xml
-	$(HISTLOC) regress scenarios/smoke.yaml --seeds 3 --out out/ci --junit out/ci/junit.xml
+regress-ci: $(STAMP)  ## the small regression subset CI runs: smoke and one recorded case x 3 seeds, JUnit in out/ci/junit.xml
+	$(HISTLOC) regress scenarios/smoke.yaml scenarios/intel_recorded_ci.yaml --seeds 3 --out out/ci --junit out/ci/junit.xml
 
 schema: $(STAMP)  ## regenerate docs/scenario.schema.json and docs/scenarios.md from the scenario models
 	$(HISTLOC) schema -o docs/scenario.schema.json

@@ -9,7 +9,10 @@ visited in a loop, all noise models on, default rates (physics 100 Hz, ground tr
   grid built) separately;
 * growth with duration (60 .. 1200 s) on the office;
 * growth with map size: the office tiled 1 x 1, 2 x 2 and 5 x 2 (18 x 55 .. 90 x 110 m) with the same goals,
-  with the cost of a new map (parsing it, building the world and the navigation grid; cached per process).
+  with the cost of a new map (parsing it, building the world and the navigation grid; cached per process);
+* the shipped ``paper_office`` scenario (280 s; odometry in a random frame of its own) against
+  ``paper_office_changes`` (300 s, the same route with 8 world changes and 4 people: the people cost one
+  ray-circle test per ray and person, and a distance test per physics step and person).
 
 MCAP writing is not included (``bench/bench_log.py`` measures it). Run:
 ``.venv/bin/python bench/bench_simulate.py [--repeat 5]``.
@@ -28,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from test_sim_worlds import OFFICE_GOALS, OFFICE_WORLD, write_scenario  # noqa: E402
 
-from histloc_cli.scenario import LoadedScenario  # noqa: E402
+from histloc_cli.scenario import LoadedScenario, load_scenario  # noqa: E402
 from histloc_cli.simulate import engine, simulate  # noqa: E402
 
 _COMMANDS_WITH_POINTS = {"wall": 4, "room": 4, "door": 4, "box": 4, "pillar": 2, "unknown": 4}
@@ -75,6 +78,8 @@ def medians(loaded: LoadedScenario, repeat: int) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--scenarios", nargs="*", default=["paper_office", "paper_office_changes"],
+                    help="shipped scenarios (names in scenarios/) to time at the end")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -138,6 +143,17 @@ def main() -> None:
                 f"{t * 1e3:11.1f}   {300.0 / t:16.0f}   {mm['checks'] * 1e3:.1f} / {mm['drive'] * 1e3:.1f} / "
                 f"{mm['sonar'] * 1e3:.1f}"
             )
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios"
+    print("shipped scenarios (medians):")
+    for name in args.scenarios:
+        loaded = load_scenario(scenarios / f"{name}.yaml")
+        timed_run(loaded)  # world and navigation grid of a changed world: built once per process
+        mm = medians(loaded, args.repeat)
+        d = loaded.scenario.duration_s
+        print(
+            f"  {name:22s} {d:5.0f} s: {mm['total'] * 1e3:6.1f} ms = {d / mm['total']:5.0f}x real time; "
+            f"drive {mm['drive'] * 1e3:.1f}, sonar {mm['sonar'] * 1e3:.1f} ms"
+        )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """Start-up and end-to-end command costs, measured as a user meets them (fresh processes).
 
-* ``histloc --help``: must compile nothing (target <= 0.3 s).
+* ``histloc --help``: must compile nothing (target <= 0.3 s). On a busy machine the absolute time moves
+  with the load, so it is quoted beside a bare ``python -c "import click"`` (the floor any click CLI pays),
+  both measured in interleaved rounds, and their ratio.
 * ``histloc simulate scenarios/paper_office.yaml``: a fresh process with numba's on-disk cache warm (a
   "second run"), against the same work in a warm process: the difference is what start-up costs (target:
   a second run pays <= 1 s of compilation).
@@ -36,8 +38,16 @@ def main() -> None:
     exe = [sys.executable, "-m", "histloc_cli"]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.mcap"
-        help_s = [wall_s([*exe, "--help"]) for _ in range(10)]
-        print(f"histloc --help: median {statistics.median(help_s) * 1e3:.0f} ms over 10 fresh processes")
+        help_s, click_s = [], []
+        for _ in range(11):  # interleaved, so a slow minute of the shared machine hits both alike
+            help_s.append(wall_s([*exe, "--help"]))
+            click_s.append(wall_s([sys.executable, "-c", "import click"]))
+        help_med, click_med = statistics.median(help_s), statistics.median(click_s)
+        print(
+            f"histloc --help: median {help_med * 1e3:.0f} ms over 11 fresh processes; a bare "
+            f"`python -c 'import click'` {click_med * 1e3:.0f} ms in the same rounds: ratio "
+            f"{help_med / click_med:.2f} (what histloc adds to the interpreter and click)"
+        )
         wall_s([*exe, "simulate", str(SCENARIO), "-o", str(out)])  # fills numba's cache if it is cold
         fresh = [wall_s([*exe, "simulate", str(SCENARIO), "-o", str(out)]) for _ in range(5)]
         loaded = load_scenario(SCENARIO)

@@ -145,7 +145,7 @@ def _localize(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]
         "yaw_c_deg": hl_yaw_c,
         "odo_yaw_deg": odo_yaw,
         "odo_yaw_c_deg": odo_yaw_c,
-        "compass_yaw_deg": m["methods"]["compass"]["orientation_rmse_deg"],
+        "compass_yaw_deg": m["methods"].get("compass", {}).get("orientation_rmse_deg"),
         "recovered": h.get("recovered"),
         "recovery_m": h.get("recovery_distance_m"),
         "wrong_s": h.get("confidently_wrong_s"),
@@ -196,7 +196,8 @@ def summarize(rows: list[dict[str, Any]], *, within_m: float) -> list[dict[str, 
                 "yaw_ratio_median": statistics.median(ratio) if ratio else None,
                 "yaw_c_ratio_median": statistics.median(ratio_c) if ratio_c else None,
                 "yaw_deg_median": statistics.median([r["yaw_deg"] for r in rs]),
-                "compass_yaw_deg_median": statistics.median([r["compass_yaw_deg"] for r in rs]),
+                "compass_yaw_deg_median": (statistics.median(cy) if (cy := [r["compass_yaw_deg"] for r in rs
+                                           if r["compass_yaw_deg"] is not None]) else None),
                 "recovered_rate": (sum(rec) / len(rec)) if rec else None,
                 # the kidnapping scenario's expectation: recovery within 25 m of travel
                 "recovered_25m_rate": (

@@ -62,6 +62,11 @@ class LogFormatError(InputError):
     """An MCAP file is truncated, foreign, or lacks a required topic."""
 
 
+class OutputError(InputError):
+    """An output cannot be written: it would replace an input or something that is not a regular file,
+    its folder is read-only or full, or another histloc command is writing it."""
+
+
 class ExpectationFailed(HistlocError):
     """A regression or evaluation expectation did not hold (exit code 1)."""
 

@@ -30,6 +30,7 @@ Commands apply in order, so a ``door`` clears only walls drawn before it.
 from __future__ import annotations
 
 import hashlib
+import io
 import math
 import os
 import tempfile
@@ -109,12 +110,68 @@ def load_map(path: str | Path) -> GridMap:
     raise MapError(f"unknown map format {suffix!r}; expected a map_server .yaml or a .world file", file=p)
 
 
+#: Largest map accepted [cells] (map_server images, text worlds and ``/map`` messages alike): 50 M cells
+#: is 350 x 350 m at 5 cm, and costs about 50 MB as int8 plus the float grey values while loading.
+MAX_MAP_CELLS = 50_000_000
+#: Accepted map resolution [m/cell]: a millimetre to a kilometre.
+MIN_RESOLUTION_M = 1e-3
+MAX_RESOLUTION_M = 1e3
+#: Largest |coordinate| of a map origin or a world command [m].
+MAX_COORDINATE_M = 1e7
+
+
+def check_resolution(
+    value: object, *, file: str | Path, field: str = "resolution", line: int | None = None
+) -> float:
+    """``value`` as a finite resolution [m/cell] in [:data:`MIN_RESOLUTION_M`, :data:`MAX_RESOLUTION_M`],
+    else a :class:`MapError` naming ``field``."""
+    try:
+        res = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise MapError(f"must be a number [m/cell], got {value!r}", file=file, field=field,
+                       line=line) from None
+    if res <= 0:
+        raise MapError(f"must be > 0, got {res!r}", file=file, field=field, line=line)
+    if not math.isfinite(res) or not MIN_RESOLUTION_M <= res <= MAX_RESOLUTION_M:
+        raise MapError(
+            f"must be a finite number in [{MIN_RESOLUTION_M:g}, {MAX_RESOLUTION_M:g}] m/cell, got {res!r}",
+            file=file, field=field, line=line,
+        )
+    return res
+
+
+def check_map_size(width: int, height: int, *, file: str | Path, field: str | None = None) -> None:
+    """Width and height [cells] both > 0 and their product at most :data:`MAX_MAP_CELLS` (checked
+    before anything of that size is allocated)."""
+    if width <= 0 or height <= 0:
+        raise MapError(f"width and height must be > 0 cells, got {width} x {height}", file=file, field=field)
+    if width * height > MAX_MAP_CELLS:
+        raise MapError(
+            f"map of {width} x {height} cells is larger than the cap of {MAX_MAP_CELLS:,} cells",
+            file=file, field=field,
+        )
+
+
 def load_map_server(path: str | Path) -> GridMap:
-    """Read a ROS map_server map (YAML metadata + PGM or PNG image), trinary mode."""
+    """Read a ROS map_server map (YAML metadata + PGM or PNG image), trinary mode.
+
+    Every number is checked where it enters (issue 11): resolution finite in
+    [:data:`MIN_RESOLUTION_M`, :data:`MAX_RESOLUTION_M`], origin finite, ``0 <= free_thresh <
+    occupied_thresh <= 1``, image size > 0 and at most :data:`MAX_MAP_CELLS`; a duplicate key is an error.
+    """
+    from histloc_cli.yamlio import first_duplicate_key, yaml_loader
+
     p = Path(path)
     try:
-        meta = yaml.safe_load(p.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        text = p.read_text()
+        loader = yaml_loader()
+        dup = first_duplicate_key(yaml.compose(text, Loader=loader))
+        if dup is not None:
+            raise MapError(f"duplicate key {dup.value!r}", file=p, line=dup.start_mark.line + 1)
+        meta = yaml.load(text, Loader=loader)  # noqa: S506 (a SafeLoader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError) as exc:
+        if isinstance(exc, MapError):
+            raise
         raise MapError(f"cannot read map YAML: {exc}".splitlines()[0], file=p) from None
     if not isinstance(meta, dict):
         raise MapError("expected a mapping with image, resolution, origin", file=p)
@@ -124,20 +181,26 @@ def load_map_server(path: str | Path) -> GridMap:
     mode = meta.get("mode", "trinary")
     if mode != "trinary":
         raise MapError(f"only mode 'trinary' is supported, got {mode!r}", file=p, field="mode")
+    resolution = check_resolution(meta["resolution"], file=p)
+    if not isinstance(meta["origin"], list | tuple) or len(meta["origin"]) != 3:
+        raise MapError(f"expected [x, y, yaw], got {meta['origin']!r}", file=p, field="origin")
     try:
-        resolution = float(meta["resolution"])
         origin = [float(v) for v in meta["origin"]]
         occ_t = float(meta.get("occupied_thresh", 0.65))
         free_t = float(meta.get("free_thresh", 0.196))
         negate = bool(int(meta.get("negate", 0)))
-    except (TypeError, ValueError):
-        raise MapError("resolution, origin and thresholds must be numbers", file=p) from None
-    if resolution <= 0:
-        raise MapError(f"must be > 0, got {resolution}", file=p, field="resolution")
-    if len(origin) != 3:
-        raise MapError(f"expected [x, y, yaw], got {meta['origin']!r}", file=p, field="origin")
+    except (TypeError, ValueError, OverflowError):
+        raise MapError("origin, thresholds and negate must be numbers", file=p) from None
+    if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in origin):
+        raise MapError(f"must be finite numbers within +-{MAX_COORDINATE_M:g} m, got {meta['origin']!r}",
+                       file=p, field="origin")
     if abs(origin[2]) > 1e-9:
         raise MapError("rotated maps (origin yaw != 0) are not supported", file=p, field="origin")
+    if not (math.isfinite(occ_t) and math.isfinite(free_t) and 0.0 <= free_t < occ_t <= 1.0):
+        raise MapError(
+            f"thresholds must be finite with 0 <= free_thresh < occupied_thresh <= 1, got free_thresh "
+            f"{free_t!r}, occupied_thresh {occ_t!r}", file=p, field="occupied_thresh",
+        )
     image_path = Path(str(meta["image"]))
     if not image_path.is_absolute():
         image_path = p.parent / image_path
@@ -153,19 +216,35 @@ def load_map_server(path: str | Path) -> GridMap:
 
 def _read_image(path: Path) -> np.ndarray:
     """Grey values (uint8, image row order: top first) of a PGM (P2/P5) or PNG file."""
-    data = path.read_bytes()
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MapError(f"cannot read image: {exc.strerror}", file=path) from None
     if data[:2] in (b"P5", b"P2"):
         return _read_pgm(data, path)
     if data[:8] == b"\x89PNG\r\n\x1a\n":
-        import matplotlib.image
-
-        img = matplotlib.image.imread(str(path))
-        if img.ndim == 3:
-            img = img[..., :3].mean(axis=2)
-        if img.dtype != np.uint8:
-            img = np.round(np.asarray(img, dtype=np.float64) * 255.0).astype(np.uint8)
-        return np.asarray(img, dtype=np.uint8)
+        return _read_png(data, path)
     raise MapError("image is neither PGM (P2/P5) nor PNG", file=path)
+
+
+def _read_png(data: bytes, path: Path) -> np.ndarray:
+    """Grey values of a PNG; its size (IHDR) is checked against the cap before the body is decoded."""
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        raise MapError("truncated PNG header (no IHDR chunk)", file=path)
+    width = int.from_bytes(data[16:20], "big")
+    height = int.from_bytes(data[20:24], "big")
+    check_map_size(width, height, file=path)
+    import matplotlib.image
+
+    try:
+        img = matplotlib.image.imread(io.BytesIO(data), format="png")
+    except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, zlib.error, ... on a bad body
+        raise MapError(f"cannot decode PNG: {exc}".splitlines()[0], file=path) from None
+    if img.ndim == 3:
+        img = img[..., :3].mean(axis=2)
+    if img.dtype != np.uint8:
+        img = np.round(np.asarray(img, dtype=np.float64) * 255.0).astype(np.uint8)
+    return np.asarray(img, dtype=np.uint8)
 
 
 def _read_pgm(data: bytes, path: Path) -> np.ndarray:
@@ -188,18 +267,30 @@ def _read_pgm(data: bytes, path: Path) -> np.ndarray:
     try:
         width, height, maxval = (int(t) for t in tokens)
     except ValueError:
-        raise MapError("malformed PGM header", file=path) from None
+        raise MapError("malformed PGM header: width, height and maxval must be integers", file=path) from None
+    check_map_size(width, height, file=path)
     if maxval <= 0 or maxval > 65535:
-        raise MapError(f"PGM maxval {maxval} out of range", file=path)
+        raise MapError(f"PGM maxval {maxval} out of range 1..65535", file=path)
     if magic == b"P2":
-        values = np.array(data[pos:].split(), dtype=np.int64)
+        words = data[pos:].split()
+        if len(words) < width * height:
+            raise MapError(f"PGM has {len(words)} pixels, expected {width * height}", file=path)
+        try:
+            values = np.array(words[: width * height], dtype=np.int64)
+        except (ValueError, OverflowError):
+            bad = next((w for w in words[: width * height] if not w.isdigit()), b"?")
+            word = bad.decode(errors="replace")
+            raise MapError(f"P2 PGM pixel {word!r} is not a number", file=path) from None
+        if values.size and (values.min() < 0 or values.max() > maxval):
+            raise MapError(f"P2 PGM pixel values must lie in 0..{maxval}", file=path)
     else:
         pos += 1  # exactly one whitespace byte after maxval
         dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
-        values = np.frombuffer(data, dtype=dtype, count=-1, offset=pos)
-    if values.size < width * height:
-        raise MapError(f"PGM has {values.size} pixels, expected {width * height}", file=path)
-    img = values[: width * height].reshape(height, width).astype(np.float64)
+        n_avail = max(0, len(data) - pos) // dtype.itemsize
+        if n_avail < width * height:
+            raise MapError(f"PGM has {n_avail} pixels, expected {width * height}", file=path)
+        values = np.frombuffer(data, dtype=dtype, count=width * height, offset=pos)
+    img = np.minimum(values[: width * height], maxval).reshape(height, width).astype(np.float64)
     return np.round(img * (255.0 / maxval)).astype(np.uint8)
 
 
@@ -234,16 +325,29 @@ _FILE_MODE = 0o666 & ~_process_umask()
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename.
+
+    The temporary name carries the pid (:mod:`histloc_cli.tempnames`), so a later run can remove what a
+    killed one left. A failed write (read-only folder, full disk) becomes one :class:`OutputError`; the
+    temporary file is removed and an old ``path`` stays as it was.
+    """
+    from histloc_cli.errors import OutputError
+    from histloc_cli.tempnames import temp_prefix
+
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(p.name), suffix=".tmp", dir=p.parent or ".")
+    except OSError as exc:
+        raise OutputError(f"could not write: {exc.strerror}", file=p) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             os.fchmod(fh.fileno(), _FILE_MODE)
             fh.write(data)
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OutputError(f"could not write: {exc.strerror}", file=p) from None
         raise
 
 
@@ -269,6 +373,10 @@ def load_world(path: str | Path) -> GridMap:
         text = p.read_text()
     except OSError as exc:
         raise MapError(f"cannot read world file: {exc.strerror}", file=p) from None
+    except UnicodeDecodeError:
+        raise MapError("not a text world file (it is not UTF-8 text)", file=p) from None
+    if "\x00" in text:
+        raise MapError("not a text world file (it holds NUL bytes)", file=p)
     return parse_world(text, name=p.stem, file=str(p))
 
 
@@ -303,6 +411,9 @@ def parse_world(text: str, *, name: str = "world", file: str = "<world>") -> Gri
         except ValueError:
             raise MapError(f"{cmd}: arguments must be numbers, got {' '.join(args)!r}", file=file,
                            line=lineno) from None
+        if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in values):
+            raise MapError(f"{cmd}: arguments must be finite numbers within +-{MAX_COORDINATE_M:g} m, "
+                           f"got {' '.join(args)!r}", file=file, line=lineno)
         commands.append((lineno, cmd, values))
     if not header_seen:
         raise MapError("empty world file; expected 'histloc-world 1'", file=file)
@@ -313,15 +424,21 @@ def parse_world(text: str, *, name: str = "world", file: str = "<world>") -> Gri
     res = settings["resolution"][1][0] if "resolution" in settings else 0.05
     if width_m <= 0 or height_m <= 0 or res <= 0:
         raise MapError("size and resolution must be > 0", file=file, line=settings["size"][0])
+    if "resolution" in settings:
+        check_resolution(res, file=file, field="resolution", line=settings["resolution"][0])
     w = int(round(width_m / res))
     h = int(round(height_m / res))
-    if w * h > 50_000_000:
-        raise MapError(f"world of {w} x {h} cells is too large", file=file)
+    if w * h > MAX_MAP_CELLS:
+        raise MapError(f"world of {w} x {h} cells is larger than the cap of {MAX_MAP_CELLS:,} cells",
+                       file=file, line=settings["size"][0])
+    if w <= 0 or h <= 0:
+        raise MapError(f"size {width_m:g} x {height_m:g} m is less than one cell of {res:g} m", file=file,
+                       line=settings["size"][0])
     occ = np.zeros((h, w), dtype=np.int8)
     # cell centres
     xs = (np.arange(w) + 0.5) * res
     ys = (np.arange(h) + 0.5) * res
-    for lineno, cmd, v in commands:
+    for _lineno, cmd, v in commands:
         if cmd in ("size", "resolution"):
             continue
         if cmd == "border":
@@ -354,8 +471,6 @@ def parse_world(text: str, *, name: str = "world", file: str = "<world>") -> Gri
             r0, r1 = np.searchsorted(ys, cy - r), np.searchsorted(ys, cy + r, side="right")
             mask = (xs[None, c0:c1] - cx) ** 2 + (ys[r0:r1, None] - cy) ** 2 <= r * r
             occ[r0:r1, c0:c1][mask] = OCCUPIED
-        if cmd not in ("border",) and not np.isfinite(v).all():
-            raise MapError(f"{cmd}: arguments must be finite", file=file, line=lineno)
     return GridMap(occ, res, 0.0, 0.0, name=name)
 
 

@@ -7,15 +7,63 @@ Used for scenarios and localizer configurations alike: a typo or a wrong type be
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, TypeVar
 
 import pydantic
 import yaml
 
-from histloc_cli.errors import InputError
+from histloc_cli.errors import ConfigError, InputError
 
 M = TypeVar("M", bound=pydantic.BaseModel)
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, with YAML 1.2 floats: ``1e9``, ``-2E-3`` (no dot) are numbers.
+
+    YAML 1.1 (PyYAML's rules) requires a dot in a float, so ``duration_s: 1e9`` arrived as the *string*
+    ``'1e9'`` and was refused as "not a valid number" (issue 11). YAML 1.2's core schema reads it as
+    1.0e9, as users mean it.
+    """
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def yaml_loader() -> type[yaml.SafeLoader]:
+    """The loader class histloc reads every YAML file with (safe, YAML 1.2 floats)."""
+    return _Loader
+
+
+def first_duplicate_key(node: yaml.Node | None) -> yaml.Node | None:
+    """The key node of the first key repeated in the same mapping (YAML forbids it, PyYAML keeps the
+    last silently), searched depth first; None if every mapping's keys are unique."""
+    stack = [node] if node is not None else []
+    while stack:
+        cur = stack.pop()
+        if isinstance(cur, yaml.MappingNode):
+            seen: set[str] = set()
+            for key, value in cur.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                    if key.value in seen:
+                        return key
+                    seen.add(key.value)
+                stack.append(value)
+        elif isinstance(cur, yaml.SequenceNode):
+            stack.extend(cur.value)
+    return None
+
+
+def _docs_hint(error_cls: type[InputError]) -> str:
+    """Where the format of the file being read is described (a localizer config is not a scenario)."""
+    if issubclass(error_cls, ConfigError):
+        return "see the localizer settings in docs/localizer.md"
+    return "see the scenario format in docs/scenarios.md"
 
 # libyaml's emitter where PyYAML was built with it (same text as the pure-Python one, ~4x faster)
 _DUMPER: type = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
@@ -57,6 +105,24 @@ def _key_node(root: yaml.Node | None, loc: tuple[int | str, ...]) -> yaml.Node |
     return None
 
 
+def _data_loc(data: Any, loc: tuple[int | str, ...]) -> tuple[int | str, ...]:
+    """``loc`` without the tags pydantic inserts for discriminated unions (``events[0].kidnap.to`` is
+    ``events[0].to`` in the file), so the field and its line are the ones the user wrote."""
+    out: list[int | str] = []
+    cur = data
+    for part in loc:
+        if isinstance(cur, dict) and isinstance(part, str) and part not in cur and part in cur.values():
+            continue  # a discriminator value (e.g. type: kidnap), not a key
+        out.append(part)
+        if isinstance(cur, dict):
+            cur = cur.get(part)
+        elif isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur):
+            cur = cur[part]
+        else:
+            cur = None
+    return tuple(out)
+
+
 def _format_loc(loc: tuple[int | str, ...]) -> str:
     out = ""
     for part in loc:
@@ -67,15 +133,17 @@ def _format_loc(loc: tuple[int | str, ...]) -> str:
     return out or "(top level)"
 
 
-def _describe(err: Any) -> str:
+def _describe(err: Any, *, docs: str = "see the scenario format in docs/scenarios.md") -> str:
     kind = err.get("type", "")
     msg = str(err.get("msg", "invalid value"))
     ctx = err.get("ctx") or {}
     given = err.get("input")
     if kind == "extra_forbidden":
-        return "unknown key (check the spelling; see the scenario format in the README)"
+        return f"unknown key (check the spelling; {docs})"
     if kind == "missing":
         return "required field is missing"
+    if kind == "finite_number":
+        return f"must be a finite number, got {given!r}"
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         ops = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
         op = ops[kind]
@@ -107,8 +175,14 @@ def parse_yaml_model(
 ) -> M:
     """Validate YAML ``text`` into ``model``; the first error becomes one ``error_cls`` line."""
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        root = yaml.compose(text, Loader=_Loader)
+        dup = first_duplicate_key(root)
+        if dup is not None:
+            raise error_cls(
+                f"duplicate key {dup.value!r} (a key may appear only once per mapping)", file=file,
+                line=dup.start_mark.line + 1, column=dup.start_mark.column + 1,
+            )
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 (_Loader is a SafeLoader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         line = mark.line + 1 if mark is not None else None
@@ -125,7 +199,8 @@ def parse_yaml_model(
         return model.model_validate(data)
     except pydantic.ValidationError as exc:
         err = exc.errors()[0]
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        raw_loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        loc = _data_loc(data, raw_loc)
         node: yaml.Node | None
         if err.get("type") == "extra_forbidden":
             node = _key_node(root, loc)
@@ -134,14 +209,15 @@ def parse_yaml_model(
         line = col = None
         if node is not None:
             line, col = node.start_mark.line + 1, node.start_mark.column + 1
-        raise error_cls(_describe(err), file=file, field=_format_loc(loc), line=line, column=col) from None
+        raise error_cls(_describe(err, docs=_docs_hint(error_cls)), file=file, field=_format_loc(loc),
+                        line=line, column=col) from None
 
 
 def position_of(text: str, loc: tuple[int | str, ...]) -> tuple[int | None, int | None]:
     """1-based ``(line, column)`` of the YAML node at ``loc`` (e.g. ``("goals", 2)``) in ``text``, or
     ``(None, None)`` if the text does not spell that node out (a default, or unparsable text)."""
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yaml.compose(text, Loader=_Loader)
     except yaml.YAMLError:
         return None, None
     node, found = _node_at(root, loc)

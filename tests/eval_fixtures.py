@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -382,3 +383,86 @@ def with_source(
     if sha is not None:
         meta["scenario_sha256"] = sha
     return replace(loc, source_metadata=meta)
+
+
+# ------------------------------------------------------------------------------------ foreign logs
+
+
+def _yaw_to_quaternion(ts: Any, yaw: float) -> Any:
+    return ts.types["geometry_msgs/msg/Quaternion"](
+        x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw)
+    )
+
+
+def _stamp_header(ts: Any, t_ns: int, frame: str) -> Any:
+    stamp = ts.types["builtin_interfaces/msg/Time"](
+        sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000)
+    )
+    return ts.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+
+def pose_messages(
+    t_ns: np.ndarray, pose: np.ndarray, topic: str, msgtype: str, *, frame: str = "map"
+) -> list[tuple[str, str, int, Any]]:
+    """Poses ``(n, 3)`` as rosbags messages of ``msgtype``: PoseStamped, PoseWithCovarianceStamped, Odometry
+    (child base_link) or TFMessage (``frame`` -> base_link, plus an odom -> base_link transform in the same
+    message that a reader must skip)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    g = ts.types
+    out: list[tuple[str, str, int, Any]] = []
+    for t, (x, y, yaw) in zip(np.asarray(t_ns).tolist(), np.asarray(pose).tolist(), strict=True):
+        p = g["geometry_msgs/msg/Pose"](
+            position=g["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=_yaw_to_quaternion(ts, yaw)
+        )
+        cov = np.zeros(36)
+        cov[0] = cov[7] = 0.01
+        cov[35] = 0.001
+        if msgtype == "geometry_msgs/msg/PoseStamped":
+            msg = g[msgtype](header=_stamp_header(ts, t, frame), pose=p)
+        elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
+            msg = g[msgtype](
+                header=_stamp_header(ts, t, frame),
+                pose=g["geometry_msgs/msg/PoseWithCovariance"](pose=p, covariance=cov),
+            )
+        elif msgtype == "nav_msgs/msg/Odometry":
+            vec = g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+            msg = g[msgtype](
+                header=_stamp_header(ts, t, frame),
+                child_frame_id="base_link",
+                pose=g["geometry_msgs/msg/PoseWithCovariance"](pose=p, covariance=cov),
+                twist=g["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=g["geometry_msgs/msg/Twist"](linear=vec, angular=vec), covariance=np.zeros(36)
+                ),
+            )
+        elif msgtype == "tf2_msgs/msg/TFMessage":
+            tr = g["geometry_msgs/msg/Transform"](
+                translation=g["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
+                rotation=_yaw_to_quaternion(ts, yaw),
+            )
+            decoy = g["geometry_msgs/msg/Transform"](
+                translation=g["geometry_msgs/msg/Vector3"](x=-x, y=3.0, z=0.0),
+                rotation=_yaw_to_quaternion(ts, 1.0),
+            )
+            ts_type = g["geometry_msgs/msg/TransformStamped"]
+            msg = g[msgtype](
+                transforms=[
+                    ts_type(header=_stamp_header(ts, t, "odom"), child_frame_id="base_link", transform=decoy),
+                    ts_type(
+                        header=_stamp_header(ts, t, "/" + frame), child_frame_id="base_link", transform=tr
+                    ),
+                ]
+            )
+        else:
+            raise ValueError(msgtype)
+        out.append((topic, msgtype, int(t), msg))
+    return out
+
+
+def rigid(pose: np.ndarray, offset: tuple[float, float, float]) -> np.ndarray:
+    """``offset * pose``: poses ``(n, 3)`` seen from a frame moved by ``offset`` (x [m], y [m], yaw [rad])."""
+    ox, oy, oth = offset
+    c, s = math.cos(oth), math.sin(oth)
+    p = np.asarray(pose, dtype=np.float64)
+    return np.column_stack([ox + c * p[:, 0] - s * p[:, 1], oy + s * p[:, 0] + c * p[:, 1], p[:, 2] + oth])

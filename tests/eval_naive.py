@@ -130,3 +130,61 @@ def hold_durations(t: list[float], end: float) -> list[float]:
         nxt = t[i + 1] if i + 1 < len(t) else max(end, t[i])
         out.append(max(nxt - t[i], 0.0))
     return out
+
+
+def held_lock_index(
+    err: list[float], path: list[float], enter: float = 0.5, hold: float = 1.0, dist: float = 10.0
+) -> int | None:
+    """The held-lock rule read literally: the first k with err < enter, the run reaching dist further,
+    and every later sample within dist of travel below hold."""
+    n = len(err)
+    for k in range(n):
+        if not err[k] < enter:
+            continue
+        if not path[-1] >= path[k] + dist:
+            continue
+        if all(err[j] < hold for j in range(k, n) if path[j] <= path[k] + dist):
+            return k
+    return None
+
+
+def interpolate(t: list[int], pose: list[tuple[float, float, float]], q: int) -> tuple[float, float, float]:
+    """Pose at ``q`` between the bracketing samples (linear, yaw the short way round between them)."""
+    for i in range(len(t)):
+        if t[i] == q:
+            return pose[i]
+    for a in range(len(t) - 1):
+        if t[a] < q < t[a + 1]:
+            f = (q - t[a]) / (t[a + 1] - t[a])
+            pa, pb = pose[a], pose[a + 1]
+            return (
+                pa[0] + f * (pb[0] - pa[0]),
+                pa[1] + f * (pb[1] - pa[1]),
+                pa[2] + f * wrap(pb[2] - pa[2]),
+            )
+    raise AssertionError("outside the trajectory")
+
+
+def relation_errors(
+    t: list[int],
+    pose: list[tuple[float, float, float]],
+    relations: list[tuple[int, int, float, float, float]],
+) -> tuple[list[float], list[float], list[int]]:
+    """Kümmerle et al.'s errors with SE(2) matrices: E = inv(D_rel) D_est, translation norm and |angle|,
+    for the relations (t1, t2, dx, dy, yaw) whose stamps lie inside [t[0], t[-1]]; ``t`` sorted."""
+    trans, rot, used = [], [], []
+    for i, (t1, t2, dx, dy, dyaw) in enumerate(relations):
+        if not (t[0] <= t1 <= t[-1] and t[0] <= t2 <= t[-1]):
+            continue
+        d_est = np.linalg.inv(se2(interpolate(t, pose, t1))) @ se2(interpolate(t, pose, t2))
+        e = np.linalg.inv(se2((dx, dy, dyaw))) @ d_est
+        trans.append(math.hypot(e[0, 2], e[1, 2]))
+        rot.append(abs(math.atan2(e[1, 0], e[0, 0])))
+        used.append(i)
+    return trans, rot, used
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    """Mean and population standard deviation, two passes."""
+    m = sum(values) / len(values)
+    return m, math.sqrt(sum((v - m) ** 2 for v in values) / len(values))

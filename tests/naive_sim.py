@@ -532,6 +532,86 @@ def compass_heading_loop(
     return wrap_angle(h + sigma * z1 + drive * abs(speed) * z2)
 
 
+# ----------------------------------------------------------------------------------------------- people
+
+
+def person_position_walk(
+    path: list[tuple[float, float]], speed_mps: float, loop: bool, start_time_s: float, t_s: float
+) -> tuple[float, float]:
+    """Independent twin of ``people_positions`` for one person and time: walk the legs one by one."""
+    legs = list(zip(path[:-1], path[1:], strict=True))
+    if loop and len(path) > 1:
+        legs.append((path[-1], path[0]))
+    total = sum(math.dist(a, b) for a, b in legs)
+    if not legs or total == 0.0:
+        return path[0]
+    left = speed_mps * max(t_s - start_time_s, 0.0)
+    if loop:
+        left -= total * math.floor(left / total)
+    elif left >= total:
+        return path[-1]
+    for a, b in legs:
+        length = math.dist(a, b)
+        if left < length:
+            f = left / length
+            return a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])
+        left -= length
+    return path[0] if loop else path[-1]
+
+
+def cast_people_same(
+    people_xy: np.ndarray, radius: np.ndarray, x: float, y: float, dx: float, dy: float, max_range_m: float
+) -> tuple[float, float, float, float]:
+    """The kernel's ray-circle intersection (``_cast_people``), as plain Python."""
+    best, best_cos, best_nx, best_ny = math.inf, 0.0, 0.0, 0.0
+    for p in range(people_xy.shape[0]):
+        fx, fy = x - people_xy[p, 0], y - people_xy[p, 1]
+        r = radius[p]
+        c = fx * fx + fy * fy - r * r
+        if c <= 0.0:
+            return 0.0, 1.0, -dx, -dy
+        b = fx * dx + fy * dy
+        if b >= 0.0 or b * b - c < 0.0:
+            continue
+        root = math.sqrt(b * b - c)
+        t = -b - root
+        if t < best and t <= max_range_m:
+            best, best_cos = t, root / r
+            best_nx, best_ny = (fx + t * dx) / r, (fy + t * dy) / r
+    return best, best_cos, best_nx, best_ny
+
+
+def ray_circle_geometric(
+    centres: np.ndarray, radius: np.ndarray, x: float, y: float, angle: float, max_range_m: float
+) -> tuple[float, float]:
+    """Independent twin of ``_cast_people``: ``(range, cos incidence)`` by projecting each centre onto the
+    ray (closest approach ``h``, half chord ``sqrt(R^2 - h^2)``)."""
+    d = np.array([math.cos(angle), math.sin(angle)])
+    best, best_cos = math.inf, 0.0
+    for (cx, cy), r in zip(centres, radius, strict=True):
+        if math.hypot(x - cx, y - cy) <= r:
+            return 0.0, 1.0
+        along = (cx - x) * d[0] + (cy - y) * d[1]
+        h2 = (cx - x) ** 2 + (cy - y) ** 2 - along * along
+        if along <= 0.0 or h2 > r * r:
+            continue
+        t = along - math.sqrt(r * r - h2)
+        if t < best and t <= max_range_m:
+            hx, hy = x + t * d[0], y + t * d[1]
+            best, best_cos = t, abs(d[0] * (hx - cx) + d[1] * (hy - cy)) / r
+    return best, best_cos
+
+
+def people_block_loop(
+    people_xy: np.ndarray, radius: np.ndarray, reach_m: float, x: float, y: float, nx: float, ny: float
+) -> bool:
+    """Twin of ``_people_block``."""
+    return any(
+        math.dist((nx, ny), q) < reach_m + r and math.dist((nx, ny), q) < math.dist((x, y), q)
+        for q, r in zip(people_xy.tolist(), radius.tolist(), strict=True)
+    )
+
+
 # ------------------------------------------------------------------------------------------------ sonar
 
 
@@ -556,8 +636,13 @@ def sonar_reading_same(
     p_crosstalk: float,
     z: float,
     u: np.ndarray,
+    people_xy: np.ndarray | None = None,
+    people_radius: np.ndarray | None = None,
 ) -> float:
-    """Twin of ``_sonar_reading`` on top of :func:`cast_ray_same`."""
+    """Twin of ``_sonar_reading`` on top of :func:`cast_ray_same` and :func:`cast_people_same`; people
+    ``people_xy`` (P, 2), ``people_radius`` (P,) at the firing's time."""
+    pxy = np.zeros((0, 2)) if people_xy is None else people_xy
+    prad = np.zeros(0) if people_radius is None else people_radius
     if u[0] < p_dropout:
         return math.inf
     n = mounts.shape[0]
@@ -568,16 +653,29 @@ def sonar_reading_same(
     sx = x + math.cos(yaw) * mounts[source, 0] - math.sin(yaw) * mounts[source, 1]
     sy = y + math.sin(yaw) * mounts[source, 0] + math.cos(yaw) * mounts[source, 1]
     heading = yaw + mounts[source, 2]
-    best, nearest, near_axis, near_angle = math.inf, math.inf, -1, 0.0
+    best, nearest, near_axis, near_angle, near_normal = math.inf, math.inf, -1, 0.0, None
     for off in offsets:
         angle = heading + off
         r, axis = cast_ray_same(padded, resolution_m, origin_x_m, origin_y_m, sx, sy, angle, range_max_m)
+        rp, p_cos, pnx, pny = cast_people_same(
+            pxy, prad, sx, sy, math.cos(angle), math.sin(angle), range_max_m
+        )
+        person = rp < r
+        if person:
+            r = rp
         if math.isinf(r):
             continue
         if r < nearest:
             nearest, near_axis, near_angle = r, axis, angle
+            near_normal = (pnx, pny) if person else None
         normal_cos = (
-            abs(math.cos(angle)) if axis == FACE_X else abs(math.sin(angle)) if axis == FACE_Y else 1.0
+            p_cos
+            if person
+            else abs(math.cos(angle))
+            if axis == FACE_X
+            else abs(math.sin(angle))
+            if axis == FACE_Y
+            else 1.0
         )
         if (not specular or normal_cos >= cos_critical) and r < best:
             best = r
@@ -586,11 +684,17 @@ def sonar_reading_same(
             back = 1e-6 * resolution_m
             hx = sx + (nearest - back) * math.cos(near_angle)
             hy = sy + (nearest - back) * math.sin(near_angle)
-            rx = -math.cos(near_angle) if near_axis == FACE_X else math.cos(near_angle)
-            ry = -math.sin(near_angle) if near_axis == FACE_Y else math.sin(near_angle)
+            dx, dy = math.cos(near_angle), math.sin(near_angle)
+            if near_normal is not None:  # mirrored at the person's tangent
+                dot = dx * near_normal[0] + dy * near_normal[1]
+                rx, ry = dx - 2.0 * dot * near_normal[0], dy - 2.0 * dot * near_normal[1]
+            else:
+                rx = -dx if near_axis == FACE_X else dx
+                ry = -dy if near_axis == FACE_Y else dy
             r2, _ = cast_ray_dir_same(
                 padded, resolution_m, origin_x_m, origin_y_m, hx, hy, rx, ry, range_max_m - nearest
             )
+            r2 = min(r2, cast_people_same(pxy, prad, hx, hy, rx, ry, range_max_m - nearest)[0])
             best = nearest + r2
     if math.isinf(best):
         return math.inf
@@ -626,8 +730,15 @@ def drive_loop(
     kidnap_pose: np.ndarray,
     sample_t_ns: np.ndarray,
     start: tuple[float, float, float],
+    odom_start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    people_xy: np.ndarray | None = None,
+    people_radius: np.ndarray | None = None,
+    people_reach_m: float = 0.0,
 ) -> dict[str, Any]:
     """Twin of the engine's ``_drive`` over the whole run, built from the twins above.
+
+    ``odom_start``: the odometry's first pose (frame odom); ``people_xy`` (n_steps + 1, P, 2): the people
+    at each step boundary, with ``people_radius`` (P,) and the robot's ``people_reach_m``.
 
     ``limits`` = (max speed, max turn rate, max accel, max turn accel); ``map_geometry`` and
     ``nav_geometry`` = (resolution, origin x, origin y); ``wheels`` = WheelModel.kernel_args() as
@@ -640,12 +751,12 @@ def drive_loop(
     dt = dt_ns * 1e-9
     x, y, th = start
     v = w = 0.0
-    ox = oy = oth = 0.0
+    ox, oy, oth = odom_start
     ov = ow = 0.0
     v_cmd = w_cmd = 0.0
     goal, s, kid, nav_valid = 0, 0, 0, False
     nav = np.full(nav_cost.shape, math.inf)
-    stats = {"replans": 0, "stalls": 0, "goals_reached": 0, "lost": 0}
+    stats = {"replans": 0, "stalls": 0, "goals_reached": 0, "lost": 0, "people_stops": 0}
     n_s = sample_t_ns.shape[0]
     out_pose = np.zeros((n_s, 3))
     out_odom = np.zeros((n_s, 3))
@@ -719,6 +830,15 @@ def drive_loop(
         if v != 0.0 and body_overlaps_brute(occupied, map_res, map_ox, map_oy, nx, ny, radius_m):
             v = 0.0
             stats["stalls"] += 1
+            nx, ny, nth = arc(x, y, th, 0.0, w, dt)
+        if (
+            v != 0.0
+            and people_xy is not None
+            and people_radius is not None
+            and people_block_loop(people_xy[i + 1], people_radius, people_reach_m, x, y, nx, ny)
+        ):
+            v = 0.0
+            stats["people_stops"] += 1
             nx, ny, nth = arc(x, y, th, 0.0, w, dt)
         s_r = (v + 0.5 * w * ta) * dt
         s_l = (v - 0.5 * w * ta) * dt

@@ -117,3 +117,30 @@ def test_cli_report_exit_codes(logs: dict[str, Any]) -> None:
     assert len(lines) == 1 and lines[0].startswith("error: ") and "source_seed" in lines[0]
     out = Path(base / "cli_bad")
     assert not out.exists() or not any(out.iterdir())  # nothing half-written
+
+
+def test_generic_reader_gives_the_simulation_readers_metrics_to_the_byte(logs: dict[str, Any]) -> None:
+    """A histloc simulation log read as any ROS 2 log (topic by topic, no SimulationRecord) gives the
+    same metrics.json bytes for every method and the same run numbers; only ``run.source`` is added."""
+    from histloc_cli.evaluate.metrics import evaluate
+    from histloc_cli.evaluate.report import metrics_json_bytes
+    from histloc_cli.evaluate.truth import (
+        SOURCE_HISTLOC,
+        SOURCE_SIMULATION,
+        RunTopics,
+        _load_generic,
+        load_run,
+    )
+    from histloc_cli.log.reader import LogReader
+
+    path = logs["base"] / "run.mcap"
+    sim = load_run(path)
+    assert sim.source == SOURCE_SIMULATION
+    with LogReader(path) as r:
+        generic = _load_generic(r, path, RunTopics(), r.metadata()["histloc"], r.topics())
+    assert generic.source == SOURCE_HISTLOC and generic.seed == 7 and len(generic.record.kidnaps) == 1
+    a = evaluate(sim, {"histloc": logs["loc"]}).metrics
+    b = evaluate(generic, {"histloc": logs["loc"]}).metrics
+    assert metrics_json_bytes(a["methods"]) == metrics_json_bytes(b["methods"])
+    assert b["run"].pop("source")["truth_topic"] == "/ground_truth/pose"
+    assert metrics_json_bytes(a["run"]) == metrics_json_bytes(b["run"])

@@ -221,3 +221,64 @@ def test_series_for_figures_mark_converged_samples(case: tuple[Any, Any, dict[st
     assert not s.converged_mask[s.t_s < 8.0].any()
     assert s.converged_mask[(s.t_s >= 8.0) & (s.t_s < 30.0)].all()
     assert not s.converged_mask[(s.t_s >= 30.0) & (s.t_s < 39.0)].any()
+
+
+def test_held_lock_follows_the_script(case: tuple[Any, Any, dict[str, Any]]) -> None:
+    _run, _loc, m = case
+    h = m["methods"]["histloc"]
+    w = 2 * math.pi / fx.LAP_S
+    # converged at 8 s, and the next 10 m (about 20 s at 0.5 m/s) are before the kidnap at 30 s
+    assert h["held_lock_time_s"] == pytest.approx(8.0, abs=1e-9)
+    assert h["held_lock_distance_m"] == pytest.approx(ellipse_arc_m(0, 8.0 * w), rel=1e-4)
+    # from the lock on, the kidnap's 3 s confidently wrong plus 6 s of search are over 1 m: 45 updates of
+    # 0.2 s out of the 52 s from 8 s to the end
+    assert h["fraction_over_1m_after_lock"] == pytest.approx(9.0 / 52.0, abs=1e-9)
+    # ... and they dominate the RMSE after the lock, unlike the RMSE after convergence (which restarts
+    # at the recovery)
+    assert h["position_rmse_after_lock_m"] > 5 * h["position_rmse_converged_m"]
+    assert h["orientation_rmse_after_lock_deg"] > h["orientation_rmse_converged_deg"]
+    # odometry starts at the truth and its drift stays small for 10 m: locked at the first sample
+    o = m["methods"]["odometry"]
+    assert o["held_lock_time_s"] == 0.0 and o["held_lock_distance_m"] == 0.0
+    assert 0.0 < o["fraction_over_1m_after_lock"] < 1.0  # the kidnap puts it off for good
+
+
+def test_a_lock_the_run_cannot_confirm_is_no_lock() -> None:
+    run = fx.make_run(kidnap_s=None, duration_s=20.0)  # 12 s (about 6 m) after converging at 8 s
+    h = evaluate_run(run, {"histloc": fx.make_localization(run)})["methods"]["histloc"]
+    assert h["converged"] is True
+    for key in (
+        "held_lock_time_s",
+        "held_lock_distance_m",
+        "position_rmse_after_lock_m",
+        "orientation_rmse_after_lock_deg",
+        "fraction_over_1m_after_lock",
+    ):
+        assert h[key] is None, key
+
+
+def test_an_excursion_over_1m_moves_the_lock_past_it() -> None:
+    run = fx.make_run(kidnap_s=None, duration_s=60.0)
+    loc = fx.make_localization(run)
+    t_s = (loc.pose_t_ns - run.gt_t_ns[0]) / 1e9
+    pose = loc.pose.copy()
+    out = np.flatnonzero(np.abs(t_s - 12.0) < 1e-6)
+    pose[out, 0] += 1.5  # one estimate 1.5 m off, 4 s (2 m) after converging
+    h = evaluate_run(run, {"histloc": replace(loc, pose=pose)})["methods"]["histloc"]
+    assert h["convergence_time_s"] == pytest.approx(12.2, abs=1e-9)
+    assert h["held_lock_time_s"] == pytest.approx(12.2, abs=1e-9)
+    # an excursion between 0.5 and 1 m does not break a lock (it does break convergence)
+    pose2 = loc.pose.copy()
+    pose2[out, 0] += 0.8
+    h2 = evaluate_run(run, {"histloc": replace(loc, pose=pose2)})["methods"]["histloc"]
+    assert h2["held_lock_time_s"] == pytest.approx(8.0, abs=1e-9)
+    assert h2["convergence_time_s"] == pytest.approx(12.2, abs=1e-9)
+    assert h2["fraction_over_1m_after_lock"] == 0.0
+
+
+def test_no_compass_no_compass_method() -> None:
+    run = fx.make_run(kidnap_s=None, duration_s=30.0)
+    loc = fx.make_localization(run)
+    run = replace(run, compass_t_ns=np.zeros(0, np.int64), compass_heading_rad=np.zeros(0))
+    m = evaluate_run(run, {"histloc": loc})
+    assert set(m["methods"]) == {"histloc", "odometry"}

@@ -13,7 +13,14 @@ import numpy as np
 import pytest
 
 from histloc_cli.evaluate.figures import chi2_over_shifts, xy_histograms
-from histloc_cli.evaluate.metrics import hold_durations_s, position_nees, relative_errors, settle_index
+from histloc_cli.evaluate.metrics import (
+    held_lock_index,
+    hold_durations_s,
+    position_nees,
+    relative_errors,
+    settle_index,
+)
+from histloc_cli.evaluate.relations import error_statistics, relation_errors
 from histloc_cli.evaluate.sync import GroundTruth
 
 TOL = 1e-9
@@ -125,3 +132,67 @@ def test_hold_durations_match_naive() -> None:
         t = np.sort(rng.uniform(0, 10, int(rng.integers(0, 20))))
         end = float(rng.uniform(0, 12))
         np.testing.assert_allclose(hold_durations_s(t, end), naive.hold_durations(t.tolist(), end), atol=TOL)
+
+
+def random_lock_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    n = int(rng.integers(0, 60))
+    path = np.cumsum(rng.uniform(0.0, 1.5, n) * (rng.random(n) < 0.8))  # stops too (equal path values)
+    level = rng.uniform(0.2, 1.6)
+    err = np.abs(rng.normal(0.0, level, n))
+    if n and rng.random() < 0.5:  # a settled tail, so locks are common
+        k = int(rng.integers(0, n))
+        err[k:] = rng.uniform(0.0, 0.95, n - k)
+    # errors exactly at the thresholds: strict comparisons must agree
+    if n > 3:
+        err[int(rng.integers(0, n))] = 0.5
+        err[int(rng.integers(0, n))] = 1.0
+    return err, path
+
+
+def test_held_lock_matches_naive() -> None:
+    rng = np.random.default_rng(21)
+    found = 0
+    for _ in range(CASES * 2):
+        err, path = random_lock_case(rng)
+        dist = float(rng.choice([10.0, 3.0, 0.0]))
+        got = held_lock_index(err, path, hold_distance_m=dist)
+        assert got == naive.held_lock_index(err.tolist(), path.tolist(), dist=dist)
+        found += got is not None
+    assert 50 < found < CASES * 2 - 50  # both outcomes are exercised
+
+
+def test_relation_errors_match_naive() -> None:
+    rng = np.random.default_rng(22)
+    used_total = 0
+    for _ in range(CASES):
+        n = int(rng.integers(1, 30))
+        t = np.sort(rng.choice(np.arange(10**9, 10**9 + 10**7), size=n, replace=False)).astype(np.int64)
+        pose = np.column_stack(
+            [rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), np.cumsum(rng.uniform(-2.5, 2.5, n))]
+        )
+        m = int(rng.integers(1, 15))
+        lo, hi = int(t[0]) - 10**5, int(t[-1]) + 10**5
+        t1 = rng.integers(lo, hi, m).astype(np.int64)
+        t2 = rng.integers(lo, hi, m).astype(np.int64)
+        t1[: m // 2] = rng.choice(t, m // 2)  # some relations exactly at estimate stamps
+        rel = np.column_stack([rng.uniform(-3, 3, m), rng.uniform(-3, 3, m), rng.uniform(-3.2, 3.2, m)])
+        trans, rot, idx = relation_errors(t, pose, t1, t2, rel[:, 0], rel[:, 1], rel[:, 2])
+        n_trans, n_rot, n_used = naive.relation_errors(
+            t.tolist(),
+            [tuple(p) for p in pose.tolist()],
+            [(int(a), int(b), *r) for a, b, r in zip(t1, t2, rel.tolist(), strict=True)],
+        )
+        assert idx.tolist() == n_used
+        np.testing.assert_allclose(trans, n_trans, rtol=0, atol=TOL)
+        np.testing.assert_allclose(rot, n_rot, rtol=0, atol=TOL)
+        used_total += len(n_used)
+        if n_trans:
+            stats = error_statistics(np.asarray(trans))
+            mean, std = naive.mean_std(n_trans)
+            sq_mean, sq_std = naive.mean_std([v * v for v in n_trans])
+            assert stats["n"] == len(n_trans)
+            assert stats["mean"] == pytest.approx(mean, abs=TOL)
+            assert stats["std"] == pytest.approx(std, abs=TOL)
+            assert stats["squared_mean"] == pytest.approx(sq_mean, abs=TOL)
+            assert stats["squared_std"] == pytest.approx(sq_std, abs=TOL)
+    assert used_total > CASES  # the span filter does not drop everything

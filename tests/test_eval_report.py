@@ -44,7 +44,11 @@ def records() -> dict[str, Any]:
         "no_odom_run": replace(
             run, odom_t_ns=np.zeros(0, np.int64), odom_pose=np.zeros((0, 3)), odom_twist=np.zeros((0, 2))
         ),
-        "anonymous_loc": replace(loc, source_metadata={}, metadata={}),
+        "anonymous_loc": replace(loc, source_metadata={}, metadata={}, source_log=""),
+        "renamed_source_loc": replace(loc, source_metadata={}, metadata={}, source_log="elsewhere.mcap"),
+        "mcl_loc": replace(
+            fx.make_localization(run, script=fx.Script(converge_s=10.0, seed=5)), metadata={"method": "mcl"}
+        ),
     }
 
 
@@ -190,6 +194,12 @@ def test_write_report_names_several_estimates_after_their_files(
 def test_names() -> None:
     assert estimate_names(["x/a.mcap"]) == ["histloc"]
     assert estimate_names(["x/a.mcap", "b.mcap"]) == ["a", "b"]
+    # named by method; file stems only where two files share a method
+    assert estimate_names(["a.mcap"], ["mcl"]) == ["mcl"]
+    assert estimate_names(["a.mcap", "b.mcap"], ["histloc", "mcl"]) == ["histloc", "mcl"]
+    assert estimate_names(["a.mcap", "b.mcap", "c.mcap"], ["histloc", "mcl", "histloc"]) == ["a", "mcl", "c"]
+    with pytest.raises(InputError, match="baseline"):
+        estimate_names(["a.mcap"], ["odometry"])
     with pytest.raises(InputError, match="two estimate files are named 'a'"):
         estimate_names(["x/a.mcap", "y/a.mcap"])
     with pytest.raises(InputError, match="baseline"):
@@ -213,8 +223,12 @@ def test_names() -> None:
         ),
         ("empty_run", "loc", LogFormatError, r"empty_run\.mcap: /ground_truth/pose: the run is empty"),
         ("run", "no_pose_loc", LogFormatError, r"no_pose_loc\.mcap: /localization/pose: has no localization"),
-        ("no_odom_run", "loc", LogFormatError, r"no_odom_run\.mcap: /odom: has no odometry"),
-        ("run", "anonymous_loc", LogFormatError, r"does not say which run it was made from"),
+        (
+            "run",
+            "renamed_source_loc",
+            RunMismatchError,
+            r"renamed_source_loc\.mcap: metadata\.source_log: .*'elsewhere\.mcap', not 'run\.mcap'",
+        ),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(
@@ -237,7 +251,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
 
 
 def test_missing_file_and_bad_option(files: dict[str, Path], tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="nope.mcap: histloc simulation log not found"):
+    with pytest.raises(InputError, match="nope.mcap: run log not found"):
         write_report(tmp_path / "nope.mcap", [files["loc"]], tmp_path / "out")
     with pytest.raises(InputError, match="--converge-threshold-m: must be a finite number"):
         write_report(files["run"], [files["loc"]], tmp_path / "out", converge_threshold_m=0.0)
@@ -253,9 +267,7 @@ def test_reader_failure_becomes_one_line(
         raise KeyError("chunk index\nsecond line")
 
     monkeypatch.setattr(rep, "_read_simulation", broken)
-    with pytest.raises(
-        LogFormatError, match=r"run\.mcap: cannot read this file as a histloc simulation log"
-    ) as info:
+    with pytest.raises(LogFormatError, match=r"run\.mcap: cannot read this file as a run log") as info:
         write_report(files["run"], [files["loc"]], tmp_path / "out")
     assert "\n" not in str(info.value)
 
@@ -296,3 +308,40 @@ def test_old_report_is_replaced_and_a_failure_keeps_it(
     new = json.loads((out / "metrics.json").read_text())
     assert new["methods"]["histloc"]["convergence_time_s"] == pytest.approx(12.0)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "report"]
+
+
+def test_methods_are_named_by_their_metadata_side_by_side(files: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "methods"
+    result = write_report(files["run"], [files["loc"], files["mcl_loc"]], out)
+    assert list(result.metrics["methods"]) == ["compass", "histloc", "mcl", "odometry"]
+    rows = [line.split()[0] for line in result.summary.splitlines()[4:]]
+    assert rows == ["histloc", "mcl", "odometry", "compass"]
+    assert result.metrics["methods"]["mcl"]["convergence_time_s"] == pytest.approx(10.0)
+    md = (out / "report.md").read_text()
+    assert "| histloc |" in md and "| mcl |" in md and "d_lock" in md
+
+
+def test_run_without_odometry_and_estimate_that_says_nothing_about_its_run(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    # no odometry: no baselines, no error; an estimate file without source identity: evaluated unchecked
+    result = write_report(files["no_odom_run"], [files["anonymous_loc"]], tmp_path / "no_odom")
+    assert set(result.metrics["methods"]) == {"histloc"}
+    assert "no odometry" in result.metrics["baselines"]
+    assert result.metrics["methods"]["histloc"]["convergence_time_s"] == 8.0
+
+
+def test_new_metrics_are_in_the_documents(built: tuple[Path, Path, Any]) -> None:
+    a, _b, result = built
+    h = result.metrics["methods"]["histloc"]
+    for key in (
+        "held_lock_time_s",
+        "held_lock_distance_m",
+        "position_rmse_after_lock_m",
+        "orientation_rmse_after_lock_deg",
+        "fraction_over_1m_after_lock",
+    ):
+        assert key in h
+        assert f"`{key}`" in (a / "report.md").read_text()
+        assert f"<code>{key}</code>" in (a / "report.html").read_text()
+    assert "d_lock" in result.summary and "lock RMSE" in result.summary

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -16,11 +17,14 @@ from histloc_cli.simulate import simulate
 from histloc_cli.simulate.engine import (
     REPLAN_MARGIN_CELLS,
     make_schedule,
+    odometry_frame_offset,
+    pose_in_frame,
     prepare,
     sample_times_ns,
 )
 from histloc_cli.simulate.motion import CONTROL_PERIOD_S, HEADING_GAIN_PER_S
 from histloc_cli.simulate.odometry import WheelModel
+from histloc_cli.simulate.people import PeopleTracks, people_positions
 from histloc_cli.simulate.sonar import SonarModel, fire_sonars
 
 QUIET: dict[str, Any] = {  # every noise source off
@@ -31,9 +35,11 @@ QUIET: dict[str, Any] = {  # every noise source off
 
 
 def test_drive_kernel_equals_plain_python_twin(tmp_path: Path) -> None:
-    """12 random short runs on the small world (random start, goals, kidnaps, rates): the kernel's ground
-    truth, odometry, twist and speed at every sample equal the twin's to 1e-9, and so do its counters."""
+    """12 random short runs on the small world (random start, goals, kidnaps, rates, odometry frame
+    offsets, people walking across the route): the kernel's ground truth, odometry, twist and speed at every
+    sample equal the twin's to 1e-9, and so do its counters."""
     rng = np.random.default_rng(51)
+    people_stops = 0
     free = [(1.0, 1.0), (2.0, 4.0), (3.5, 2.0), (7.5, 6.0), (8.5, 1.2), (6.5, 4.0), (3.8, 5.0), (9.0, 7.0)]
     for case in range(12):
         pick = rng.permutation(len(free))
@@ -49,6 +55,28 @@ def test_drive_kernel_equals_plain_python_twin(tmp_path: Path) -> None:
                     "to": {"x_m": to[0], "y_m": to[1], "yaw_deg": float(rng.uniform(-180, 180))},
                 }
             )
+        offset: Any = ["random", "start", {"x_m": -3.0, "y_m": 40.0, "yaw_deg": 135.0}][case % 3]
+        people = []
+        if case % 4 != 1:  # people walking along free lines of the small world, across the robot's way
+            for _ in range(int(rng.integers(1, 4))):
+                lo, hi = (float(v) for v in np.sort(rng.uniform(1.0, 7.0, 2)))
+                a, b = [((lo, 4.0), (hi + 2.0, 4.0)), ((3.0, lo), (3.0, hi)), ((8.0, lo), (8.0, hi))][
+                    int(rng.integers(0, 3))
+                ]
+                people.append(
+                    {
+                        "radius_m": float(rng.uniform(0.15, 0.4)),
+                        "speed_mps": float(rng.uniform(0.2, 1.2)),
+                        "path": [{"x_m": a[0], "y_m": a[1]}, {"x_m": b[0], "y_m": b[1]}],
+                        "loop": bool(rng.integers(0, 2)),
+                        "start_time_s": float(rng.uniform(0, 3)),
+                    }
+                )
+            people = [
+                q
+                for q in people
+                if math.dist((q["path"][0]["x_m"], q["path"][0]["y_m"]), start) > q["radius_m"] + 0.3
+            ]
         loaded = write_scenario(
             tmp_path,
             SMALL_WORLD,
@@ -64,6 +92,8 @@ def test_drive_kernel_equals_plain_python_twin(tmp_path: Path) -> None:
                 "odom_hz": 30.0,
                 "physics_hz": float(rng.choice([50.0, 100.0])),
             },
+            robot={"odometry": {"frame_offset": offset}},
+            people=people,
         )
         record = simulate(loaded)
         sc = loaded.scenario
@@ -114,6 +144,16 @@ def test_drive_kernel_equals_plain_python_twin(tmp_path: Path) -> None:
             kidnap_pose=np.array([(e.to.x_m, e.to.y_m, e.to.yaw_rad) for e in kidnaps]).reshape(-1, 3),
             sample_t_ns=sample_t,
             start=(sc.start.x_m, sc.start.y_m, naive.kernel_wrap(sc.start.yaw_rad)),
+            odom_start=pose_in_frame(
+                (sc.start.x_m, sc.start.y_m, naive.kernel_wrap(sc.start.yaw_rad)),
+                odometry_frame_offset(sc, sc.seed),
+            ),
+            people_xy=people_positions(
+                PeopleTracks.from_config(sc.people),
+                np.arange(schedule.n_steps + 1) * (schedule.dt_ns * 1e-9),
+            ),
+            people_radius=np.array([q.radius_m for q in sc.people]),
+            people_reach_m=r.radius_m + sc.navigation.clearance_m,
         )
         idx_gt = inverse[: len(schedule.gt_t_ns)]
         idx_odom = inverse[len(schedule.gt_t_ns) : len(schedule.gt_t_ns) + len(schedule.odom_t_ns)]
@@ -125,9 +165,12 @@ def test_drive_kernel_equals_plain_python_twin(tmp_path: Path) -> None:
             "sim_stall_steps": "stalls",
             "sim_goals_reached": "goals_reached",
             "sim_lost_steps": "lost",
+            "sim_people_stop_steps": "people_stops",
         }
         for meta_key, twin_key in counters.items():
             assert record.metadata[meta_key] == str(twin[twin_key]), meta_key
+        people_stops += twin["people_stops"]
+    assert people_stops > 0  # the people did get in the way
 
 
 def small(tmp_path: Path, **fields: Any) -> Any:
@@ -181,7 +224,8 @@ def test_streams_rates_and_stamps(tmp_path: Path) -> None:
     np.testing.assert_array_equal(rec.sonar_id[:32], order + order)
     assert rec.sonar_id.dtype == np.int16 and rec.sonar_range_m.dtype == np.float32
     assert set(np.diff(rec.compass_t_ns)) == {100_000_000}
-    assert tuple(rec.odom_pose[0]) == (0.0, 0.0, 0.0)
+    offset = tuple(json.loads(rec.metadata["odom_frame_offset"]))
+    assert tuple(rec.odom_pose[0]) == pose_in_frame((2.0, 4.0, 0.0), offset)
     assert tuple(rec.gt_pose[0]) == pytest.approx((2.0, 4.0, 0.0))
     assert (np.abs(rec.gt_pose[:, 2]) <= math.pi).all() and (np.abs(rec.odom_pose[:, 2]) <= math.pi).all()
     finite = rec.sonar_range_m[np.isfinite(rec.sonar_range_m)]
@@ -192,8 +236,9 @@ def test_streams_rates_and_stamps(tmp_path: Path) -> None:
 
 
 def test_noise_free_odometry_and_compass_follow_the_truth(tmp_path: Path) -> None:
+    """Noise-free odometry, put into frame map with the logged odometry frame offset, is the truth."""
     rec = simulate(small(tmp_path, noise=QUIET, rates={"ground_truth_hz": 50.0, "odom_hz": 50.0}))
-    x0, y0, th0 = rec.gt_pose[0]
+    x0, y0, th0 = json.loads(rec.metadata["odom_frame_offset"])
     c, s = math.cos(th0), math.sin(th0)
     odom_in_map = np.column_stack(
         [
@@ -202,6 +247,7 @@ def test_noise_free_odometry_and_compass_follow_the_truth(tmp_path: Path) -> Non
         ]
     )
     np.testing.assert_allclose(odom_in_map, rec.gt_pose[:, :2], atol=1e-9)
+    np.testing.assert_allclose(np.cos(rec.odom_pose[:, 2] + th0 - rec.gt_pose[:, 2]), 1.0, atol=1e-12)
     gt_at_compass = rec.gt_pose[np.searchsorted(rec.gt_t_ns, rec.compass_t_ns), 2]
     np.testing.assert_allclose(np.cos(rec.compass_heading_rad - gt_at_compass), 1.0, atol=1e-12)
 

@@ -14,7 +14,9 @@ The key is the SHA-256 of a canonical JSON object holding
 
 Entries live in ``ROOT/v1/KEY[:2]/KEY.json``, written atomically (temporary file + rename), so an
 interrupted run leaves complete entries only. Failed cases are never stored: a re-run retries them.
-A missing, truncated or foreign file is a miss.
+A missing, truncated or foreign file is a miss, and so is an entry whose ``checksum`` (SHA-256 of its
+canonical JSON without the checksum) does not match its content: an edited entry (issue 11: an RMSE set
+to 1e-6 became the result) is recomputed and overwritten.
 """
 
 from __future__ import annotations
@@ -115,6 +117,13 @@ class CaseKeyInputs:
         return hashlib.sha256(canonical.encode()).hexdigest()
 
 
+def entry_checksum(entry: Mapping[str, Any]) -> str:
+    """SHA-256 of ``entry`` (without its ``checksum``) as canonical JSON (sorted keys, no spaces)."""
+    body = {k: v for k, v in entry.items() if k != "checksum"}
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
 class ResultCache:
     """Metrics of finished cases under ``root`` (see module docstring for the layout)."""
 
@@ -135,6 +144,7 @@ class ResultCache:
             or entry.get("format") != CACHE_FORMAT
             or entry.get("key") != key
             or not isinstance(entry.get("metrics"), dict)
+            or entry.get("checksum") != entry_checksum(entry)
         ):
             return None
         return entry
@@ -151,5 +161,6 @@ class ResultCache:
             "metrics": dict(metrics),
             "elapsed_s": elapsed_s,
         }
+        entry["checksum"] = entry_checksum(entry)
         atomic_write_bytes(path, (json.dumps(entry, indent=1) + "\n").encode())
         return path

@@ -45,6 +45,10 @@ class CaseSpec:
     localizer_config_path: str | None = None  # absolute, or None for the localizer's defaults
     localizer_config_text: str | None = None
     key: str = ""  # cache key (also names the task on a Dask cluster)
+    methods: tuple[str, ...] = ("histloc",)  # localization methods to run: "histloc", "mcl"
+    mcl_config_path: str | None = None  # absolute, or None for MCL's defaults
+    mcl_config_text: str | None = None
+    recorded_cache_dir: str | None = None  # absolute; recorded cases cache imported logs here (None: off)
 
 
 @dataclass(frozen=True)
@@ -155,9 +159,10 @@ def execute_case(case_fn: CaseFunction, spec: CaseSpec) -> CaseOutcome:
 
 
 def run_case(spec: CaseSpec) -> dict[str, Any]:
-    """simulate -> run MCAP -> localize -> localization MCAP -> metrics, for one scenario and seed.
+    """simulate -> run MCAP -> localize (every method of ``spec.methods``) -> localization MCAPs -> metrics,
+    for one scenario and seed; each method's metrics are under its name (``histloc``, ``mcl``).
 
-    Both logs are written (in a temporary folder, removed afterwards) and read back before the metrics are
+    The logs are written (in a temporary folder, removed afterwards) and read back before the metrics are
     computed, so a case sees exactly what ``histloc run`` followed by ``histloc report`` would see, and the
     writers and readers are part of what the regression checks. Timing is recorded
     (``cpu_ms_per_update``), so CI can bound the localizer's speed too.
@@ -170,15 +175,123 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
     from histloc_cli.simulate import simulate
 
     scenario = parse_scenario(spec.scenario_text, file=spec.scenario_path)
+    if scenario.recorded is not None:
+        return run_recorded_case(spec)
     loaded = LoadedScenario(scenario=scenario, path=Path(spec.scenario_path), text=spec.scenario_text)
     config = _load_localizer_config(spec)
     with tempfile.TemporaryDirectory(prefix="histloc-case-") as tmp:
         run_path = Path(tmp) / "run.mcap"
-        loc_path = Path(tmp) / "loc.mcap"
         write_simulation(simulate(loaded, seed=spec.seed), run_path)
-        write_localization(localize(run_path, config=config), loc_path)
-        metrics = evaluate_run(load_simulation(run_path), {"histloc": load_localization(loc_path)})
+        loc_paths: dict[str, Path] = {}
+        for method in dict.fromkeys(spec.methods):
+            loc_path = Path(tmp) / f"loc_{method}.mcap"
+            if method == "mcl":
+                from histloc_cli.localize.mcl import localize_mcl
+
+                write_localization(localize_mcl(run_path, config=_load_mcl_config(spec)), loc_path)
+            elif method == "histloc":
+                write_localization(localize(run_path, config=config), loc_path)
+            else:
+                raise ValueError(f"unknown localization method {method!r}; expected histloc or mcl")
+            loc_paths[method] = loc_path
+        metrics = evaluate_run(
+            load_simulation(run_path), {m: load_localization(p) for m, p in loc_paths.items()}
+        )
     return dict(metrics)
+
+
+def recorded_inputs_sha256(loaded: Any, map_sha256: str) -> str:
+    """``map_sha256`` combined with the bytes of a recorded scenario's log files (``"missing"`` if one
+    cannot be read), so a case's cache key changes with the recording."""
+    import hashlib
+
+    rec = loaded.scenario.recorded
+    h = hashlib.sha256(map_sha256.encode())
+    for p in (rec.carmen, rec.truth, rec.log):
+        if p is None:
+            continue
+        path = Path(p) if Path(p).is_absolute() else loaded.path.parent / p
+        try:
+            h.update(hashlib.sha256(path.read_bytes()).hexdigest().encode())
+        except OSError:
+            return "missing"
+    return h.hexdigest()
+
+
+def run_recorded_case(spec: CaseSpec) -> dict[str, Any]:
+    """A recorded case (scenario with ``recorded:``): the seed's window of the recorded log -> localize
+    (every method of ``spec.methods``) -> metrics against the log's ground truth.
+
+    The recording is imported once per input and cached under ``spec.recorded_cache_dir``
+    (:mod:`histloc_cli.recorded.replay`); the window MCAP holds the scenario's map as ``/map``. The run side
+    of the evaluation is read from the window file as ``histloc report`` reads any log
+    (:func:`histloc_cli.evaluate.truth.load_run`). The metrics gain ``recorded`` (source, start offset,
+    window length).
+    """
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.evaluate.truth import load_run
+    from histloc_cli.localize import localize
+    from histloc_cli.log.reader import load_localization
+    from histloc_cli.log.writer import write_localization
+    from histloc_cli.maps import load_map
+    from histloc_cli.recorded.replay import replay_window
+    from histloc_cli.scenario import LoadedScenario, parse_scenario
+
+    scenario = parse_scenario(spec.scenario_text, file=spec.scenario_path)
+    loaded = LoadedScenario(scenario=scenario, path=Path(spec.scenario_path), text=spec.scenario_text)
+    rec = scenario.recorded
+    if rec is None:
+        raise ValueError(f"{spec.scenario_path}: not a recorded scenario")
+    base = Path(spec.scenario_path).parent
+
+    def here(p: str | None) -> Path | None:
+        return None if p is None else (Path(p) if Path(p).is_absolute() else base / p)
+
+    config = _load_localizer_config(spec)
+    with tempfile.TemporaryDirectory(prefix="histloc-case-") as tmp:
+        run_path = Path(tmp) / "run.mcap"
+        replayed = replay_window(
+            carmen=here(rec.carmen),
+            truth=here(rec.truth),
+            log_path=here(rec.log),
+            sonar_from_laser=rec.sonar_from_laser,
+            seed=spec.seed,
+            duration_s=scenario.duration_s,
+            start_offsets_s=rec.start_offsets_s,
+            grid=load_map(loaded.map_path()),
+            out_path=run_path,
+            cache_dir=Path(spec.recorded_cache_dir) if spec.recorded_cache_dir else None,
+        )
+        loc_paths: dict[str, Path] = {}
+        for method in dict.fromkeys(spec.methods):
+            loc_path = Path(tmp) / f"loc_{method}.mcap"
+            if method == "mcl":
+                from histloc_cli.localize.mcl import localize_mcl
+
+                write_localization(localize_mcl(run_path, config=_load_mcl_config(spec)), loc_path)
+            elif method == "histloc":
+                write_localization(localize(run_path, config=config), loc_path)
+            else:
+                raise ValueError(f"unknown localization method {method!r}; expected histloc or mcl")
+            loc_paths[method] = loc_path
+        run = load_run(run_path).record
+        metrics = dict(evaluate_run(run, {m: load_localization(p) for m, p in loc_paths.items()}))
+    metrics["recorded"] = replayed
+    return metrics
+
+
+def _load_mcl_config(spec: CaseSpec) -> Any:
+    """The MCL configuration of ``spec`` (None: MCL's defaults)."""
+    if spec.mcl_config_text is None:
+        return None
+    return parse_mcl_config_text(spec.mcl_config_text, file=spec.mcl_config_path or "<mcl config>")
+
+
+def parse_mcl_config_text(text: str, *, file: str) -> Any:
+    """Validate MCL YAML ``text`` (raises :class:`~histloc_cli.errors.ConfigError`)."""
+    from histloc_cli.localize.mcl.config import parse_mcl_config
+
+    return parse_mcl_config(text, file=file)
 
 
 def _load_localizer_config(spec: CaseSpec) -> Any:

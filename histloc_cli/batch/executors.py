@@ -84,16 +84,58 @@ def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-class SerialExecutor(Executor):
-    """Cases one after another in this process."""
+class _CaseTimedOut(BaseException):
+    """Raised by SIGALRM inside a case run in this process (BaseException: not a case's own error)."""
 
-    def __init__(self, case_fn: CaseFunction) -> None:
+
+class SerialExecutor(Executor):
+    """Cases one after another in this process.
+
+    ``case_timeout_s`` is honoured here too (issue 11: it was ignored with ``--workers 0``): an interval
+    timer (SIGALRM, main thread only) interrupts the case between two Python steps, and it fails as
+    ``timeout``. A compiled kernel is not interrupted mid-call, so the case stops at its next return
+    to Python (the stages call their kernels in chunks).
+    """
+
+    def __init__(self, case_fn: CaseFunction, *, case_timeout_s: float | None = None) -> None:
+        if case_timeout_s is not None and case_timeout_s <= 0:
+            raise ValueError(f"case_timeout_s must be > 0, got {case_timeout_s}")
         self.case_fn = case_fn
+        self.case_timeout_s = case_timeout_s
         self.description = "in-process (serial)"
 
     def run(self, specs: Sequence[CaseSpec]) -> Iterator[CaseOutcome]:
         for spec in specs:
-            yield execute_case(self.case_fn, spec).with_execution(worker=_worker_name())
+            yield self._run_one(spec).with_execution(worker=_worker_name())
+
+    def _run_one(self, spec: CaseSpec) -> CaseOutcome:
+        import threading
+
+        limit = self.case_timeout_s
+        if limit is None or threading.current_thread() is not threading.main_thread():
+            return execute_case(self.case_fn, spec)
+
+        def on_alarm(signum: int, frame: Any) -> None:
+            del signum, frame
+            raise _CaseTimedOut()
+
+        previous = signal.signal(signal.SIGALRM, on_alarm)
+        try:
+            signal.setitimer(signal.ITIMER_REAL, limit)
+            try:
+                return execute_case(self.case_fn, spec)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+        except _CaseTimedOut:
+            return CaseOutcome(
+                spec.scenario_name,
+                spec.seed,
+                CaseStatus.timeout,
+                error=f"the case ran longer than {limit:g} s and was stopped",
+                elapsed_s=limit,
+            )
+        finally:
+            signal.signal(signal.SIGALRM, previous)
 
 
 # ------------------------------------------------------------------------------------ local processes

@@ -11,7 +11,8 @@ A scenario bounds metrics in its ``expect:`` mapping; ``histloc regress`` checks
 Metric names
 ------------
 *Per-seed metrics* ``METHOD.KEY`` are the report keys of DESIGN.md ("Report") for ``METHOD`` in
-``histloc``, ``odometry``, ``compass``:
+``histloc`` (the paper's histogram method), ``mcl`` (Monte Carlo localization, ``histloc localize --method
+mcl``; only in scenarios whose ``methods:`` lists it), ``odometry``, ``compass``:
 
 ==============================  =======  ==========================================================
 key                             type     meaning
@@ -32,8 +33,11 @@ key                             type     meaning
 and every other key of ``metrics.json`` (``histloc_cli.evaluate.metrics.METRIC_DEFINITIONS``):
 ``position_mean_m``, ``position_median_m``, ``position_max_m``, ``position_std_m``, the same four for
 ``orientation_*_deg``, ``orientation_rmse_converged_deg``, ``relative_error_per_m``,
-``relative_yaw_error_deg_per_m``, ``recovery_time_s``, ``samples``, ``relative_error_pairs``, and for
-``histloc`` only ``position_nees_mean``, ``confidently_wrong_s``, ``confidently_wrong_fraction``,
+``relative_yaw_error_deg_per_m``, ``recovery_time_s``, ``samples``, ``relative_error_pairs``,
+``held_lock_time_s``, ``held_lock_distance_m``, ``position_rmse_after_lock_m``,
+``orientation_rmse_after_lock_deg``, ``fraction_over_1m_after_lock``, and for
+the localizers ``histloc`` and ``mcl`` only
+``position_nees_mean``, ``confidently_wrong_s``, ``confidently_wrong_fraction``,
 ``cpu_ms_per_update_{median,p95,max}``, ``updates``, ``hypotheses_{mean,max,final}``;
 plus ``run.duration_s`` and ``run.distance_m``. A per-seed bound must hold for *every* seed; a seed whose
 case failed, or that did not measure the metric (``position_rmse_converged_m`` of a run that never
@@ -49,6 +53,21 @@ converged), fails it.
   ``std`` (sample, ddof = 1), ``min``, ``max``, ``median``, ``ci95_low`` / ``ci95_high`` (Student-t
   interval of the mean, 95 %) and ``n`` (seeds that measured it). Statistics use the seeds that measured
   the metric; an aggregate nobody measured fails its bound.
+
+Comparisons across methods
+--------------------------
+A key of the form ``LEFT OP RIGHT`` with the value ``true`` compares two metrics, ``OP`` one of ``<``,
+``<=``, ``>``, ``>=``, ``==``::
+
+    expect:
+      histloc.success_rate >= mcl.success_rate: true                     # aggregates: checked once
+      histloc.position_rmse_converged_m.mean <= mcl.position_rmse_converged_m.mean: true
+      histloc.convergence_distance_m <= mcl.convergence_distance_m: true  # per seed: on every seed
+
+Both sides must be metrics of the catalogue of the same scope (two per-seed metrics, checked on every
+seed, or two aggregates, checked once) and of comparable types (numbers and rates with any ``OP``,
+booleans with ``==`` only). A side that was not measured fails the comparison. ``==`` on numbers holds
+within :data:`EQUALS_TOLERANCE`.
 
 Bounds
 ------
@@ -74,7 +93,11 @@ import yaml
 from histloc_cli.errors import ScenarioError
 from histloc_cli.scenario import Bound, KidnapEvent, LoadedScenario
 
-METHODS: tuple[str, ...] = ("histloc", "odometry", "compass")
+METHODS: tuple[str, ...] = ("histloc", "mcl", "odometry", "compass")
+#: The localization methods (estimate files); the others are the report's built-in baselines.
+LOCALIZERS: tuple[str, ...] = ("histloc", "mcl")
+#: Comparison operators of ``LEFT OP RIGHT`` keys (two-character ones first, for parsing).
+COMPARE_OPS: tuple[str, ...] = ("<=", ">=", "==", "<", ">")
 
 #: ``equals`` on a number holds within this absolute difference (floats from JSON round trips).
 EQUALS_TOLERANCE = 1e-9
@@ -139,6 +162,11 @@ _METHOD_KEYS: dict[str, tuple[ValueType, str, bool, bool]] = {
     "recovered": (_B, "", True, False),
     "recovery_time_s": (_N, "s", True, False),
     "recovery_distance_m": (_N, "m", True, False),
+    "held_lock_time_s": (_N, "s", False, False),
+    "held_lock_distance_m": (_N, "m", False, False),
+    "position_rmse_after_lock_m": (_N, "m", False, False),
+    "orientation_rmse_after_lock_deg": (_N, "deg", False, False),
+    "fraction_over_1m_after_lock": (_N, "1", False, False),
     "confidently_wrong_s": (_N, "s", False, False),
     "confidently_wrong_fraction": (_N, "1", False, False),
     "cpu_ms_per_update": (_N, "ms", False, True),
@@ -199,7 +227,7 @@ def _build_catalogue() -> dict[str, MetricSpec]:
 
     for method in METHODS:
         for key, (vtype, unit, needs_kidnap, timing) in _METHOD_KEYS.items():
-            if key in _HISTLOC_ONLY and method != "histloc":
+            if key in _HISTLOC_ONLY and method not in LOCALIZERS:
                 continue
             base = f"{method}.{key}"
             if vtype is ValueType.number:
@@ -455,7 +483,8 @@ def aggregate_metrics(
 
 @dataclass(frozen=True)
 class Expectation:
-    """One validated entry of a scenario's ``expect:`` block."""
+    """One validated entry of a scenario's ``expect:`` block: a bound on ``key``, or with ``op`` set a
+    comparison ``key OP right_key`` of two metrics."""
 
     key: str
     spec: MetricSpec
@@ -463,9 +492,19 @@ class Expectation:
     max: float | None
     equals: bool | float | None
     line: int | None  # line of the key in the scenario file
+    op: str | None = None  # comparison: one of COMPARE_OPS
+    right_key: str | None = None
+    right_spec: MetricSpec | None = None
+
+    @property
+    def name(self) -> str:
+        """The ``expect:`` key as written: the metric, or ``LEFT OP RIGHT``."""
+        return self.key if self.op is None else f"{self.key} {self.op} {self.right_key}"
 
     def describe(self) -> str:
-        """The bound as text: ``<= 0.15``, ``>= 0.98``, ``in [0.1, 0.2]``, ``== true``."""
+        """The bound as text: ``<= 0.15``, ``>= 0.98``, ``in [0.1, 0.2]``, ``== true``, ``>= mcl.x``."""
+        if self.op is not None:
+            return f"{self.op} {self.right_key}"
         if self.equals is not None:
             return f"== {str(self.equals).lower() if isinstance(self.equals, bool) else _fmt(self.equals)}"
         if self.min is not None and self.max is not None:
@@ -487,6 +526,17 @@ class Expectation:
         if self.min is not None and value < self.min:
             return False
         return not (self.max is not None and value > self.max)
+
+    def compares(self, left: float | bool | None, right: float | bool | None) -> bool:
+        """Whether ``left OP right`` holds (comparisons only; a missing side never does)."""
+        if left is None or right is None or self.op is None:
+            return False
+        if isinstance(left, bool) or isinstance(right, bool):
+            return self.op == "==" and isinstance(left, bool) and isinstance(right, bool) and left == right
+        a, b = float(left), float(right)
+        if self.op == "==":
+            return abs(a - b) <= EQUALS_TOLERANCE
+        return {"<": a < b, "<=": a <= b, ">": a > b, ">=": a >= b}[self.op]
 
 
 def _fmt(value: float | bool | None) -> str:
@@ -511,14 +561,73 @@ def _expect_lines(text: str) -> dict[str, int]:
     return {}
 
 
-def parse_expectations(loaded: LoadedScenario) -> list[Expectation]:
+def _split_comparison(key: str) -> tuple[str, str, str] | None:
+    """``"a >= b"`` -> ("a", ">=", "b"); None when ``key`` has no comparison operator."""
+    for op in COMPARE_OPS:
+        left, sep, right = key.partition(f" {op} ")
+        if sep:
+            return left.strip(), op, right.strip()
+    return None
+
+
+def _lookup(key: str, fail: Any, methods: Sequence[str]) -> MetricSpec:
+    """The catalogue entry of ``key``, or the ScenarioError ``fail`` builds (unknown, method not run)."""
+    spec = CATALOGUE.get(key)
+    if spec is None:
+        close = difflib.get_close_matches(key, list(CATALOGUE), n=1, cutoff=0.75)
+        hint = (
+            f"; did you mean {close[0]!r}?"
+            if close
+            else (
+                "; expected METHOD.KEY or an aggregate such as histloc.success_rate or "
+                "histloc.position_rmse_m.mean (METHOD: histloc, mcl, odometry, compass; keys in README)"
+            )
+        )
+        raise fail(f"unknown metric {key!r}{hint}")
+    head = key.partition(".")[0]
+    if head in LOCALIZERS and head not in methods:
+        raise fail(
+            f"{key} is never measured: the scenario runs only {', '.join(methods)} "
+            f"(add {head} to its methods: list, or pass --method)"
+        )
+    return spec
+
+
+def _parse_comparison(key: str, raw: Any, parts: tuple[str, str, str], fail: Any, line: int | None,
+                      methods: Sequence[str], has_kidnaps: bool) -> Expectation:
+    left, op, right = parts
+    if raw is not True:
+        raise fail(f"a comparison holds or not; expected `{key}: true`")
+    specs = []
+    for side in (left, right):
+        spec = _lookup(side, fail, methods)
+        if spec.needs_kidnap and not has_kidnaps:
+            raise fail(f"the scenario has no kidnap event, so {spec.base} is never measured")
+        specs.append(spec)
+    ls, rs = specs
+    if ls.scope is not rs.scope:
+        raise fail(f"{left} is {ls.scope.value.replace('_', '-')} but {right} is "
+                   f"{rs.scope.value.replace('_', '-')}; compare two per-seed metrics or two aggregates")
+    if (ls.value_type is ValueType.boolean) != (rs.value_type is ValueType.boolean):
+        raise fail(f"{left} and {right} are not comparable (a boolean and a number)")
+    if ls.value_type is ValueType.boolean and op != "==":
+        raise fail(f"{left} is true or false; only == compares booleans")
+    return Expectation(key=left, spec=ls, min=None, max=None, equals=None, line=line, op=op, right_key=right,
+                       right_spec=rs)
+
+
+def parse_expectations(loaded: LoadedScenario, *, methods: Sequence[str] | None = None) -> list[Expectation]:
     """Validate the ``expect:`` block of ``loaded`` against the metric catalogue (in file order).
 
-    Raises :class:`ScenarioError` naming the file, line and ``expect.<key>`` for an unknown metric, a bound
-    of the wrong type or one that can never hold.
+    ``methods``: the localization methods that will run (default: the scenario's ``methods:``); a metric
+    of a method that does not run is an error. Raises :class:`ScenarioError` naming the file, line and
+    ``expect.<key>`` for an unknown metric, a bound of the wrong type or one that can never hold.
     """
     lines = _expect_lines(loaded.text)
     has_kidnaps = scenario_has_kidnaps(loaded)
+    run_methods = (
+        list(methods) if methods is not None else list(getattr(loaded.scenario, "methods", ["histloc"]))
+    )
     out: list[Expectation] = []
     for key, raw in loaded.scenario.expect.items():
         line = lines.get(key)
@@ -526,7 +635,14 @@ def parse_expectations(loaded: LoadedScenario) -> list[Expectation]:
         def fail(message: str, key: str = key, line: int | None = line) -> ScenarioError:
             return ScenarioError(message, file=loaded.path, field=f"expect.{key}", line=line)
 
+        parts = _split_comparison(key)
+        if parts is not None:
+            out.append(_parse_comparison(key, raw, parts, fail, line, run_methods, has_kidnaps))
+            continue
+        head = key.partition(".")[0]
         spec = CATALOGUE.get(key)
+        if spec is not None and head in LOCALIZERS and head not in run_methods:
+            _lookup(key, fail, run_methods)
         if spec is None:
             close = difflib.get_close_matches(key, list(CATALOGUE), n=1, cutoff=0.75)
             hint = (
@@ -534,7 +650,7 @@ def parse_expectations(loaded: LoadedScenario) -> list[Expectation]:
                 if close
                 else (
                     "; expected METHOD.KEY or an aggregate such as histloc.success_rate or "
-                    "histloc.position_rmse_m.mean (METHOD: histloc, odometry, compass; keys in the README)"
+                    "histloc.position_rmse_m.mean (METHOD: histloc, mcl, odometry, compass; keys in README)"
                 )
             )
             raise fail(f"unknown metric {key!r}{hint}")
@@ -603,6 +719,9 @@ def check_expectations(
         raise ValueError("seeds and per_seed differ in length")
     out: list[ExpectationOutcome] = []
     for exp in expectations:
+        if exp.op is not None:
+            out.append(_check_comparison(exp, seeds=seeds, per_seed=per_seed, aggregates=aggregates))
+            continue
         bound = exp.describe()
         if exp.spec.scope is Scope.aggregate:
             value = aggregates.get(exp.key)
@@ -639,6 +758,60 @@ def check_expectations(
         worst = _worst([v for _s, v, _c in failing], exp)
         out.append(ExpectationOutcome(exp, False, worst, tuple(s for s, _v, _c in failing), msg))
     return out
+
+
+def _check_comparison(
+    exp: Expectation,
+    *,
+    seeds: Sequence[int],
+    per_seed: Sequence[Mapping[str, float | bool | None] | None],
+    aggregates: Mapping[str, float | None],
+) -> ExpectationOutcome:
+    """``LEFT OP RIGHT`` once on the aggregates, or on every seed; observed = the left side (worst seed)."""
+    rk = exp.right_key or ""
+    if exp.spec.scope is Scope.aggregate:
+        left, right = aggregates.get(exp.key), aggregates.get(rk)
+        ok = exp.compares(left, right)
+        verdict = "holds" if ok else "does not hold"
+        msg = f"{exp.name}: {_fmt(left)} {exp.op} {_fmt(right)} {verdict}"
+        return ExpectationOutcome(exp, ok, left, (), msg)
+    failing: list[tuple[int, float | bool | None, float | bool | None, bool]] = []
+    for seed, metrics in zip(seeds, per_seed, strict=True):
+        left = None if metrics is None else metrics.get(exp.key)
+        right = None if metrics is None else metrics.get(rk)
+        if not exp.compares(left, right):
+            failing.append((seed, left, right, metrics is None))
+    if not failing:
+        return ExpectationOutcome(exp, True, None, (), f"{exp.name} on all {len(seeds)} seeds")
+    parts = [
+        f"seed {s}: {'case failed' if crashed else f'{_fmt(a)} vs {_fmt(b)}'}"
+        for s, a, b, crashed in failing[:8]
+    ]
+    more = f", and {len(failing) - 8} more" if len(failing) > 8 else ""
+    msg = (
+        f"{exp.name} expected on every seed; {len(failing)} of {len(seeds)} failed "
+        f"({', '.join(parts)}{more})"
+    )
+    return ExpectationOutcome(exp, False, failing[0][1], tuple(f[0] for f in failing), msg)
+
+
+def metrics_by_method(metrics: Mapping[str, Any], methods: Sequence[str]) -> dict[str, Any]:
+    """The evaluation dict with its estimates named by method (``histloc``, ``mcl``).
+
+    A report names each estimate after its file when there are several (``loc``, ``loc_mcl`` in
+    ``histloc run``'s folder) or after its ``metadata["method"]``; this maps either to the method names the
+    expectations use. Entries already named by method are kept.
+    """
+    files = {"histloc": ("loc",), "mcl": ("loc_mcl", "loc-mcl")}
+    entries = dict(metrics.get("methods", {}))
+    for method in methods:
+        if method in entries:
+            continue
+        for stem in files.get(method, ()):
+            if stem in entries:
+                entries[method] = entries.pop(stem)
+                break
+    return {**metrics, "methods": entries}
 
 
 def _worst(values: Sequence[float | bool | None], exp: Expectation) -> float | bool | None:

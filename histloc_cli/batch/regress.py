@@ -3,7 +3,8 @@
 Entry points (the CLI command ``histloc_cli/cli/regress.py`` is a thin layer over these)::
 
     regress(scenarios=(), *, seeds=3, workers=None, scheduler=None, junit_path=None, out_dir="out/regress",
-            suite_dir="scenarios", localizer_config=None, cache_dir=".histloc-cache",
+            suite_dir="scenarios", localizer_config=None, methods=None, mcl_config=None,
+            cache_dir=".histloc-cache",
             baselines_dir="data/baselines", baseline_tolerance=None, fail_on_baseline=True,
             case_timeout_s=None, progress=None, case_fn=None) -> RegressResult
 
@@ -27,6 +28,10 @@ What happens
 2. *Seeds*: ``seeds=N`` runs seeds ``s0, s0 + 1, ..., s0 + N - 1`` with ``s0`` the scenario's own
    ``seed`` (so ``seeds=1`` runs exactly what ``histloc simulate`` runs); a sequence gives the seeds
    explicitly.
+   *Methods*: each case runs every localization method of the scenario's ``methods:`` (``histloc``,
+   ``mcl``), or of ``methods`` when given; each method's metrics are keyed by its name (``histloc.*``,
+   ``mcl.*``), and ``expect:`` may compare them (``histloc.success_rate >= mcl.success_rate: true``).
+   ``localizer_config`` is the histogram method's YAML, ``mcl_config`` the MCL one.
 3. *Cache*: a case whose key (scenario text, map bytes, seed, localizer config, histloc version and
    source hash; :mod:`~histloc_cli.batch.cache`) is stored under ``cache_dir`` is not run again.
    ``cache_dir=None`` disables the cache.
@@ -88,6 +93,8 @@ from histloc_cli.batch.case import (
     function_ref,
     json_clean,
     parse_localizer_config_text,
+    parse_mcl_config_text,
+    recorded_inputs_sha256,
     run_case,
 )
 from histloc_cli.batch.executors import DaskExecutor, Executor, LocalExecutor, SerialExecutor, default_workers
@@ -136,6 +143,7 @@ class ScenarioResult:
     baseline_note: str | None = None
     baseline_checks: tuple[BaselineCheck, ...] = ()
     baseline_error: str | None = None  # the stored baseline could not be read
+    methods: tuple[str, ...] = ("histloc",)  # the localization methods each case ran
 
     @property
     def invalid(self) -> bool:
@@ -201,6 +209,7 @@ class _Plan:
     loaded: LoadedScenario | None = None
     expectations: tuple[Expectation, ...] = ()
     error: str | None = None
+    methods: tuple[str, ...] = ("histloc",)
 
 
 def discover_suite(suite_dir: str | Path = DEFAULT_SUITE_DIR) -> list[Path]:
@@ -233,13 +242,16 @@ def _seeds_for(loaded: LoadedScenario | None, seeds: int | Sequence[int]) -> tup
     return tuple(first + k for k in range(seeds))
 
 
-def _plan(paths: Sequence[Path], seeds: int | Sequence[int]) -> list[_Plan]:
+def _plan(
+    paths: Sequence[Path], seeds: int | Sequence[int], methods: Sequence[str] | None = None
+) -> list[_Plan]:
     plans: list[_Plan] = []
     names: dict[str, Path] = {}
     for path in paths:
         try:
             loaded = load_scenario(path)
-            expectations = tuple(parse_expectations(loaded))
+            run_methods = tuple(dict.fromkeys(methods if methods else loaded.scenario.methods))
+            expectations = tuple(parse_expectations(loaded, methods=run_methods))
         except HistlocError as exc:
             plans.append(_Plan(name=path.stem, path=path, seeds=_seeds_for(None, seeds), error=str(exc)))
             continue
@@ -263,6 +275,7 @@ def _plan(paths: Sequence[Path], seeds: int | Sequence[int]) -> list[_Plan]:
                 seeds=_seeds_for(loaded, seeds),
                 loaded=loaded,
                 expectations=expectations,
+                methods=run_methods,
             )
         )
     return plans
@@ -283,6 +296,8 @@ def _run_batch(
     case_timeout_s: float | None,
     progress: ProgressCallback | None,
     case_fn: CaseFunction | None,
+    methods: Sequence[str] | None = None,
+    mcl_config: str | Path | None = None,
 ) -> tuple[list[_Plan], dict[tuple[str, int], CaseOutcome], str, int]:
     """Plan, look up the cache, run what is left. Returns plans, outcomes, executor description, cached."""
     if isinstance(seeds, int) and seeds < 1:
@@ -297,7 +312,12 @@ def _run_batch(
         raise InputError(
             "no scenario with an expect: block found; name scenario files to run", file=suite_dir
         )
-    plans = _plan(paths, seeds)
+    if methods is not None:
+        unknown = [m for m in methods if m not in METHOD_NAMES]
+        if not methods or unknown:
+            raise InputError(f"expected methods among {', '.join(METHOD_NAMES)}, got {list(methods)}",
+                             field="--method")
+    plans = _plan(paths, seeds, methods)
 
     config_path: str | None = None
     config_text: str | None = None
@@ -311,6 +331,16 @@ def _run_batch(
             ) from None
         config_path = str(cp.resolve())
         parse_localizer_config_text(config_text, file=str(cp))
+    mcl_path: str | None = None
+    mcl_text: str | None = None
+    if mcl_config is not None:
+        mp = Path(mcl_config)
+        try:
+            mcl_text = mp.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read the MCL configuration ({type(exc).__name__})", file=mp) from None
+        mcl_path = str(mp.resolve())
+        parse_mcl_config_text(mcl_text, file=str(mp))
 
     cache = ResultCache(cache_dir) if cache_dir is not None else None
     version = histloc_cli.__version__
@@ -322,12 +352,14 @@ def _run_batch(
         if plan.loaded is None:
             continue
         map_sha = map_content_sha256(plan.loaded.map_path())
+        if plan.loaded.scenario.recorded is not None:  # a recorded case also depends on the log's bytes
+            map_sha = recorded_inputs_sha256(plan.loaded, map_sha)
         for seed in plan.seeds:
             inputs = CaseKeyInputs(
                 scenario_sha256=sha256_text(plan.loaded.text),
                 map_sha256=map_sha,
                 seed=seed,
-                localizer_config_sha256=sha256_text(config_text or ""),
+                localizer_config_sha256=methods_config_sha256(plan.methods, config_text, mcl_text),
                 histloc_version=version,
                 source_sha256=source,
                 case_function=fn_name,
@@ -341,6 +373,10 @@ def _run_batch(
                 localizer_config_path=config_path,
                 localizer_config_text=config_text,
                 key=key,
+                methods=plan.methods,
+                mcl_config_path=mcl_path,
+                mcl_config_text=mcl_text,
+                recorded_cache_dir=str(Path(cache_dir).resolve()) if cache_dir is not None else None,
             )
             entry = cache.get(key) if cache is not None and map_sha != "missing" else None
             if entry is not None:
@@ -389,6 +425,24 @@ def _run_batch(
     return plans, outcomes, description, n_cached
 
 
+#: The localization methods a case can run.
+METHOD_NAMES: tuple[str, ...] = ("histloc", "mcl")
+
+
+def methods_config_sha256(methods: Sequence[str], histloc_text: str | None, mcl_text: str | None) -> str:
+    """The cache key's ``localizer_config_sha256``: the histogram config's text alone when only histloc
+    runs (as before methods existed, so those entries stay valid); else a hash over the method list and
+    the config text of each method that runs (empty: its defaults)."""
+    if tuple(methods) == ("histloc",):
+        return sha256_text(histloc_text or "")
+    doc = {"methods": list(methods)}
+    if "histloc" in methods:
+        doc["histloc"] = [histloc_text or ""]
+    if "mcl" in methods:
+        doc["mcl"] = [mcl_text or ""]
+    return sha256_text(json.dumps(doc, sort_keys=True))
+
+
 def _loose_ref(fn: CaseFunction) -> str:
     try:
         return function_ref(fn)
@@ -407,7 +461,7 @@ def _make_executor(
     if scheduler is not None:
         return DaskExecutor(scheduler, case_fn=fn)
     if workers == 0:
-        return SerialExecutor(fn)
+        return SerialExecutor(fn, case_timeout_s=case_timeout_s)
     n = workers if workers is not None else default_workers()
     return LocalExecutor(fn, workers=max(1, min(n, n_cases)), case_timeout_s=case_timeout_s)
 
@@ -426,6 +480,7 @@ def _evaluate(
                 ScenarioResult(name=plan.name, path=str(plan.path), seeds=plan.seeds, error=plan.error)
             )
             continue
+        # the per-method metrics are keyed by method name (run_case names its estimates so)
         has_kidnaps = scenario_has_kidnaps(plan.loaded)
         cases = tuple(outcomes[(plan.name, s)] for s in plan.seeds)
         per_seed = tuple(
@@ -471,6 +526,7 @@ def _evaluate(
                 baseline_note=note,
                 baseline_checks=checks,
                 baseline_error=baseline_error,
+                methods=plan.methods,
             )
         )
     return results
@@ -522,6 +578,8 @@ def regress(
     case_timeout_s: float | None = None,
     progress: ProgressCallback | None = None,
     case_fn: CaseFunction | None = None,
+    methods: Sequence[str] | None = None,
+    mcl_config: str | Path | None = None,
 ) -> RegressResult:
     """Run the regression batch (see the module docstring). Raises :class:`HistlocError` for bad options
     (seed count, unreadable localizer config, unreachable scheduler, no scenario found); everything that is
@@ -539,6 +597,8 @@ def regress(
         case_timeout_s=case_timeout_s,
         progress=progress,
         case_fn=case_fn,
+        methods=methods,
+        mcl_config=mcl_config,
     )
     results = _evaluate(plans, outcomes, baselines_dir=baselines_dir, tolerance=baseline_tolerance)
     exit_code = _exit_code(results, fail_on_baseline=fail_on_baseline)
@@ -571,6 +631,8 @@ def update_baselines(
     case_timeout_s: float | None = None,
     progress: ProgressCallback | None = None,
     case_fn: CaseFunction | None = None,
+    methods: Sequence[str] | None = None,
+    mcl_config: str | Path | None = None,
 ) -> RegressResult:
     """Run the batch and store each scenario's aggregates as its new baseline in ``baselines_dir``.
 
@@ -591,6 +653,8 @@ def update_baselines(
         case_timeout_s=case_timeout_s,
         progress=progress,
         case_fn=case_fn,
+        methods=methods,
+        mcl_config=mcl_config,
     )
     results = _evaluate(plans, outcomes, baselines_dir=None, tolerance=None)
     written: list[Path] = []
@@ -731,7 +795,7 @@ def summary_document(
         entry["aggregates"] = json_clean(r.aggregates)
         entry["expectations"] = [
             {
-                "key": e.expectation.key,
+                "key": e.expectation.name,
                 "bound": e.expectation.describe(),
                 "line": e.expectation.line,
                 "scope": e.expectation.spec.scope.value,
@@ -836,34 +900,38 @@ def _rows(results: Sequence[ScenarioResult], *, fail_on_baseline: bool) -> list[
         if r.invalid:
             rows.append((r.name, "-", "-", "-", "-", "-", "-", "-", "-", "INVALID"))
             continue
-        a = r.aggregates
-        ok = len(r.cases) - len(r.failed_cases)
-        rate = a.get("histloc.success_rate")
-        n_exp = len(r.expectations)
-        n_pass = n_exp - len(r.failed_expectations)
-        if r.baseline_file is None:
-            base = "-"
-        elif r.baseline_regressions:
-            base = f"{len(r.baseline_regressions)} worse"
-        elif r.baseline_warnings:
-            base = f"{len(r.baseline_warnings)} warn"
-        else:
-            base = "ok"
-        rows.append(
-            (
-                r.name,
-                f"{ok}/{len(r.cases)}",
-                "-" if rate is None else f"{100 * rate:.0f}%",
-                _mean_ci(a, "histloc.position_rmse_converged_m", 3),
-                _mean_ci(a, "histloc.orientation_rmse_deg", 2),
-                _mean_ci(a, "odometry.orientation_rmse_deg", 2),
-                _mean_ci(a, "histloc.convergence_distance_m", 1),
-                f"{n_pass}/{n_exp}",
-                base,
-                _status(r, fail_on_baseline=fail_on_baseline),
-            )
-        )
+        for method in r.methods:
+            rows.append(_row(r, method, fail_on_baseline=fail_on_baseline))
     return rows
+
+
+def _row(r: ScenarioResult, method: str, *, fail_on_baseline: bool) -> tuple[str, ...]:
+    """One scenario's table row for one method (named ``scenario [method]`` when it runs several)."""
+    a = r.aggregates
+    ok = len(r.cases) - len(r.failed_cases)
+    rate = a.get(f"{method}.success_rate")
+    n_exp = len(r.expectations)
+    n_pass = n_exp - len(r.failed_expectations)
+    if r.baseline_file is None:
+        base = "-"
+    elif r.baseline_regressions:
+        base = f"{len(r.baseline_regressions)} worse"
+    elif r.baseline_warnings:
+        base = f"{len(r.baseline_warnings)} warn"
+    else:
+        base = "ok"
+    return (
+        r.name if r.methods == ("histloc",) else f"{r.name} [{method}]",
+        f"{ok}/{len(r.cases)}",
+        "-" if rate is None else f"{100 * rate:.0f}%",
+        _mean_ci(a, f"{method}.position_rmse_converged_m", 3),
+        _mean_ci(a, f"{method}.orientation_rmse_deg", 2),
+        _mean_ci(a, "odometry.orientation_rmse_deg", 2),
+        _mean_ci(a, f"{method}.convergence_distance_m", 1),
+        f"{n_pass}/{n_exp}",
+        base,
+        _status(r, fail_on_baseline=fail_on_baseline),
+    )
 
 
 def _problems(results: Sequence[ScenarioResult], *, fail_on_baseline: bool) -> list[str]:
@@ -881,7 +949,7 @@ def _problems(results: Sequence[ScenarioResult], *, fail_on_baseline: bool) -> l
             )
         for e in r.failed_expectations:
             where = f" (line {e.expectation.line})" if e.expectation.line else ""
-            lines.append(f"FAIL {r.name}: expect.{e.expectation.key}{where}: {e.message}")
+            lines.append(f"FAIL {r.name}: expect.{e.expectation.name}{where}: {e.message}")
         for b in r.baseline_regressions:
             tag = "FAIL" if fail_on_baseline else "WARN"
             lines.append(f"{tag} {r.name}: baseline {b.message}")
@@ -963,7 +1031,7 @@ def summary_markdown(
         if r.expectations:
             out += ["| expectation | bound | result | detail |", "|---|---|---|---|"]
             out += [
-                f"| `{e.expectation.key}` | {_md(e.expectation.describe())} "
+                f"| `{e.expectation.name}` | {_md(e.expectation.describe())} "
                 f"| {'pass' if e.passed else '**FAIL**'} | {_md(e.message)} |"
                 for e in r.expectations
             ]
@@ -1025,7 +1093,7 @@ def junit_suites(results: Sequence[ScenarioResult], *, fail_on_baseline: bool = 
         for e in r.expectations:
             cases.append(
                 JUnitCase(
-                    f"expect.{e.expectation.key}",
+                    f"expect.{e.expectation.name}",
                     cls,
                     failure=None if e.passed else e.message,
                     kind="expectation",

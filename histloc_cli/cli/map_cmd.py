@@ -1,4 +1,5 @@
-"""``histloc map build MAP [--config LOC.yaml]``: build and cache the localizer's hybrid map."""
+"""``histloc map build MAP [--config LOC.yaml]``: build and cache the localizer's hybrid map;
+``histloc map from-log CORRECTED -o MAP.yaml``: an occupancy map from corrected laser scans."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ import click
 from histloc_cli.cli import options
 
 
-@click.group("map", short_help="Build and cache the hybrid map.")
+@click.group("map", short_help="Build maps: the hybrid map, or an occupancy map from a log.")
 def map_group() -> None:
-    """Maps: build the localizer's hybrid map ahead of time."""
+    """Maps: build the localizer's hybrid map ahead of time, or an occupancy map from corrected scans."""
 
 
 @map_group.command("build", short_help="Build the hybrid map of MAP and cache it.")
@@ -45,3 +46,60 @@ def build_cmd(map_path: Path, config_path: Path | None, range_max_m: float) -> N
     cached = cache_path(hybrid.key)
     where = f", cached as {cached}" if cached.is_file() else " (the cache folder is not writable)"
     click.echo(f"{map_path}: {hybrid.n_nodes} nodes every {hybrid.spacing_m:g} m{where}")
+
+
+@map_group.command("from-log", short_help="Occupancy map from a corrected CARMEN log.")
+@click.argument("log_path", metavar="CORRECTED", type=click.Path(dir_okay=False, path_type=Path))
+@options.output_option("MAP.yaml", "The map_server YAML to write (the .pgm image is written beside it).")
+@click.option("--resolution", "resolution_m", type=float, default=0.05, show_default=True, metavar="M",
+              help="Cell size [m].")
+@click.option("--max-range", "max_range_m", type=click.FloatRange(min=0, min_open=True), default=None,
+              metavar="M", help="Use only beams shorter than this [m] (default: all with a return).")
+@click.option("--occupied-thresh", type=click.FloatRange(0, 1), default=0.25, show_default=True,
+              metavar="P", help="Occupied where the fraction of beams ending in the cell exceeds P.")
+@click.option("--free-thresh", type=click.FloatRange(0, 1), default=0.1, show_default=True, metavar="P",
+              help="Free where that fraction is below P (unknown in between, or never seen).")
+@click.option("--laser", type=click.Choice(["front", "rear", "laser3", "laser4"]), default="front",
+              show_default=True, help="Which laser of the log to use.")
+def from_log_cmd(
+    log_path: Path,
+    output: Path,
+    resolution_m: float,
+    max_range_m: float | None,
+    occupied_thresh: float,
+    free_thresh: float,
+    laser: str,
+) -> None:
+    """Build a map_server map from the scans of CORRECTED (a CARMEN log with corrected poses, e.g. the
+    data sets' *-corrected.log.gz): free along each beam, occupied at its end, counted; in the frame of
+    the corrected poses.
+
+    \b
+    Example:
+      histloc map from-log data/datasets/fr079/fr079-corrected.log.gz -o fr079.yaml --resolution 0.05
+    """
+    options.require_file(log_path, what="log")
+    if output.suffix.lower() not in (".yaml", ".yml"):
+        from histloc_cli.errors import InputError
+
+        raise InputError("expected a .yaml file name (the .pgm is written beside it)", file=output)
+    options.prepare_output_file(output)
+    from histloc_cli.maps import save_map_server
+    from histloc_cli.recorded.mapping import map_from_carmen
+
+    grid = map_from_carmen(
+        log_path,
+        resolution_m=resolution_m,
+        laser=laser,
+        max_range_m=max_range_m,
+        occupied_thresh=occupied_thresh,
+        free_thresh=free_thresh,
+        name=output.stem,
+    )
+    save_map_server(grid, output)
+    n_occ = int((grid.occupancy == 100).sum())
+    n_free = int((grid.occupancy == 0).sum())
+    options.note(
+        f"{output}: {grid.width} x {grid.height} cells of {grid.resolution_m:g} m, origin "
+        f"({grid.origin_x_m:g}, {grid.origin_y_m:g}); {n_occ} occupied, {n_free} free"
+    )

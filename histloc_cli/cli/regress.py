@@ -20,7 +20,8 @@ DEFAULT_SEEDS = 3
               help=f"Seeds per scenario: the scenario's seed s and s+1 .. s+N-1 (default: {DEFAULT_SEEDS}).")
 @click.option("--junit", "junit_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               metavar="FILE",
-              help="JUnit XML file, one test case per scenario and seed (default: OUT/junit.xml).")
+              help="JUnit XML file: one test suite per scenario, one test case per expectation (and one "
+                   "error case per crashed seed) (default: OUT/junit.xml).")
 @click.option("--workers", type=click.IntRange(0, 1024), default=None, metavar="N",
               help="Local worker processes (default: the usable cores; 0: run in this process).")
 @click.option("--scheduler", default=None, metavar="ADDR",
@@ -36,6 +37,12 @@ DEFAULT_SEEDS = 3
               help="Reuse results of cases already run with the same inputs (.histloc-cache/).")
 @click.option("--timeout", "case_timeout_s", type=click.FloatRange(min=0, min_open=True), default=None,
               metavar="SECONDS", help="Fail a case that runs longer than this.")
+@click.option("--method", "method_list", default=None, metavar="histloc,mcl",
+              help="Comma-separated localization methods each case runs (histloc, mcl). Default: each "
+              "scenario's methods: key.")
+@click.option("--mcl-config", "mcl_config_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, metavar="MCL.yaml",
+              help="MCL settings (YAML) for the mcl method. Default: built-in defaults.")
 @click.option("--update-baselines", "want_baselines", is_flag=True,
               help="Store every scenario's aggregates as its new baseline (data/baselines/).")
 def regress_cmd(
@@ -49,6 +56,8 @@ def regress_cmd(
     suite_dir: Path,
     cache: bool,
     case_timeout_s: float | None,
+    method_list: str | None,
+    mcl_config_path: Path | None,
     want_baselines: bool,
 ) -> None:
     """Run scenarios x seeds through simulate, localize and evaluate; check every expect: block.
@@ -70,8 +79,7 @@ def regress_cmd(
         options.require_file(path, what="scenario")
     if config_path is not None:
         options.require_file(config_path, what="localizer config")
-    if junit_path is not None:
-        options.prepare_output_file(junit_path)
+    options.prepare_regress_outputs(out_dir, junit_path, inputs=list(scenarios))
     kwargs: dict[str, Any] = {
         "workers": workers,
         "scheduler": scheduler,
@@ -84,6 +92,13 @@ def regress_cmd(
     }
     if seeds is not None:
         kwargs["seeds"] = seeds
+    if method_list is not None:
+        from histloc_cli.cli.run import parse_methods
+
+        kwargs["methods"] = parse_methods(method_list)
+    if mcl_config_path is not None:
+        options.require_file(mcl_config_path, what="MCL config")
+        kwargs["mcl_config"] = mcl_config_path
     run = update_baselines if want_baselines else regress
     with options.progress_bar("regress") as bar:
         progress = None if bar is None else (lambda _outcome, done, total: bar(done, total))

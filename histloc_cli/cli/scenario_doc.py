@@ -66,7 +66,16 @@ EXTRA_DESCRIPTIONS: dict[str, str] = {
     "robot.sonar": "the sonar ring: geometry, beam, timing",
     "robot.sonar.firing_order": "order in which the transducers fire (a permutation of 0..n-1); "
     "`null`: index order",
-    "robot.compass": "where the compass sits on the robot and how often it reads",
+    "robot.compass": "where the compass sits on the robot and how often it reads; `null`: the robot has no "
+    "compass (no `/compass/heading` topic, no `compass_link` in `/tf_static`)",
+    "robot.odometry": "the odometry frame `odom` (REP-105) in which `/odom` and `/tf` are written",
+    "robot.odometry.frame_offset": "pose of frame `odom` in frame `map` (the map -> odom transform, which "
+    "is not published): `random`, drawn per seed from a generator of its own (x, y uniform in ±50 m, yaw "
+    "uniform in [-180, 180) deg); `start`, odometry reads (0, 0, 0) at the true start; or `{x_m, y_m, "
+    "yaw_deg}`. Stored in the log's metadata as `odom_frame_offset` [x m, y m, yaw rad]",
+    "robot.odometry.frame_offset.x_m": "x of the `odom` origin in frame `map`",
+    "robot.odometry.frame_offset.y_m": "y of the `odom` origin in frame `map`",
+    "robot.odometry.frame_offset.yaw_deg": "yaw of the `odom` axes in frame `map`",
     "robot.sonar.transducers": "mounting poses in `base_link`, index = `sonar_NN` frame",
     "robot.sonar.transducers[].x_m": "x in `base_link`",
     "robot.sonar.transducers[].y_m": "y in `base_link`",
@@ -111,6 +120,29 @@ EXTRA_DESCRIPTIONS: dict[str, str] = {
     "events[].to": "kidnap: the new true pose (odometry does not notice)",
     "events[].duration_s": "sensor failure: how long the sensor is silent",
     "events[].sensor": "sensor failure: `sonar` (all), `sonar_NN`, or `compass`",
+    "methods": "localization methods `histloc run` and `histloc regress` run on this scenario when no "
+    "`--method` is given: `histloc` (the paper's histogram method) and/or `mcl` (Monte Carlo localization)",
+    "world_changes": "changes of the simulated world that `/map` does not have, applied in order "
+    "(moved furniture): `box` makes the cells whose centres lie in a rotated rectangle occupied, `clear` "
+    "makes them free. Sonar, collisions and the navigation use the changed world; no box may cover the "
+    "start, a goal or a kidnap target",
+    "world_changes[].type": "`box` (occupied) or `clear` (free)",
+    "world_changes[].x_m": "centre x in frame `map`",
+    "world_changes[].y_m": "centre y in frame `map`",
+    "world_changes[].size_x_m": "side along the rectangle's own x axis",
+    "world_changes[].size_y_m": "side along the rectangle's own y axis",
+    "world_changes[].yaw_deg": "turn of the rectangle's own x axis from +x of frame `map`",
+    "world_changes[].name": "label (informative)",
+    "people": "people the map does not have: discs walking waypoint paths. The sonar sees them (exact "
+    "ray-circle hits at each firing's time, same critical-angle rule as walls); the navigation does not "
+    "know them and they do not avoid the robot, but the robot never moves closer to a person nearer than "
+    "`robot.radius_m + navigation.clearance_m + radius_m`: it stops and waits. Waypoints must lie inside "
+    "the map and out of walls, legs must cross no wall, nobody may stand on the start at t = 0",
+    "people[].radius_m": "radius of the person's disc",
+    "people[].path": "waypoints walked in order (frame `map`); one waypoint: the person stands there",
+    "people[].path[].x_m": "x in frame `map`",
+    "people[].path[].y_m": "y in frame `map`",
+    "people[].name": "label (informative)",
     "expect": "regression bounds checked by `histloc regress`: metric name -> `{min: A}`, `{max: B}`, "
     "`{equals: V}` or a bare `true`/`false`",
 }
@@ -133,6 +165,10 @@ Rules:
   start; events must lie inside the run.
 * Only `schema_version`, `name`, `map`, `duration_s`, `start` and `goals` are required; everything else has
   the default shown below (a Pioneer 2DX with every noise model on).
+* The simulator hides nothing a real log would not tell: `/odom` is written in a frame of its own, a rigid
+  offset from `map` drawn per seed (`robot.odometry.frame_offset: random`, the default; map -> odom is not
+  published); `robot.compass: null` takes the compass off; `world_changes` (moved furniture) and `people`
+  change the world the sonar sees while `/map` stays as it was.
 * Editors can check scenarios as they are typed with the JSON Schema `docs/scenario.schema.json`
   (`histloc schema`).
 
@@ -352,6 +388,9 @@ def iter_rows(
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             nested = value if isinstance(value, BaseModel) else None
             yield from iter_rows(annotation, prefix=path + ".", instance=nested)
+        elif origin in (typing.Union, types.UnionType) and len(models) == 1:  # `X | None`, `"a" | X`
+            nested = value if isinstance(value, models[0]) else None
+            yield from iter_rows(models[0], prefix=path + ".", instance=nested)
         elif origin is list and models:
             merged: dict[str, FieldRow] = {}
             for sub in models:
@@ -378,7 +417,7 @@ def scenario_markdown() -> str:
     top: list[FieldRow] = []
     for row in rows:
         head = row.path.split(".", 1)[0].split("[", 1)[0]
-        if head in ("robot", "noise", "navigation", "rates", "events"):
+        if head in ("robot", "noise", "navigation", "rates", "events", "world_changes", "people"):
             if not sections or sections[-1][0] != head:
                 sections.append((head, []))
             sections[-1][1].append(row)
@@ -390,6 +429,8 @@ def scenario_markdown() -> str:
         "navigation": "`navigation`: gradient navigation (Konolige)",
         "rates": "`rates`: message rates",
         "events": "`events`: kidnapping and sensor failures",
+        "world_changes": "`world_changes`: what the map does not show (moved furniture)",
+        "people": "`people`: people walking, whom the map does not have",
     }
     out = [INTRO, "\n## Top level\n\n", _table(top)]
     for head, section_rows in sections:

@@ -37,7 +37,7 @@ def schema_cmd(markdown: bool, output: Path | None) -> None:
     from histloc_cli.cli import options
     from histloc_cli.maps import atomic_write_bytes
 
-    options.prepare_output_file(output)
+    options.prepare_output_file(output)  # refuses devices, FIFOs; locks
     atomic_write_bytes(output, text.encode())
 
 

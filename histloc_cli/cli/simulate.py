@@ -25,7 +25,7 @@ def simulate_cmd(scenario: Path, output: Path, seed: int | None) -> None:
     from histloc_cli.simulate import simulate
 
     loaded = load_scenario(scenario)
-    options.prepare_output_file(output)
+    options.prepare_output_file(output, inputs=[scenario, loaded.map_path()])
     with options.progress_bar("simulate") as progress:
         record = simulate(loaded, seed=seed, progress=progress)
     write_simulation(record, output)

@@ -48,10 +48,10 @@ def check_scenario_file(path: Path) -> None:
     from histloc_cli.batch.expectations import parse_expectations
     from histloc_cli.maps import load_map
     from histloc_cli.scenario import load_scenario
-    from histloc_cli.simulate.engine import check_scenario, prepare
+    from histloc_cli.simulate.engine import check_scenario, prepare_world
 
     loaded = load_scenario(path)
     parse_expectations(loaded)
     grid = load_map(loaded.map_path())
-    world, nav_grid = prepare(grid, loaded.scenario)
+    world, nav_grid = prepare_world(grid, loaded.scenario)  # the map with the scenario's world_changes
     check_scenario(loaded, world, nav_grid)

@@ -7,13 +7,17 @@ the ground truth, so it anchors them there (the localizer cannot, and logs its o
 the report's numbers).
 
 * ``odometry``: ``/odom`` (frame ``odom``) moved rigidly so that its first pose equals the ground truth at
-  the same stamp: ``p_map(t) = T_gt(t0) * T_odom(t0)^-1 * p_odom(t)``.
+  the same stamp: ``p_map(t) = A * inv(O_a) * O(t)`` with ``A = T_gt(t_a)``, ``O_a = T_odom(t_a)`` at the
+  first odometry stamp ``t_a`` inside the truth. Nothing assumes ``odom == map``: the odometry frame may
+  sit anywhere, rotated and shifted (as in a recorded log, or a simulation whose ``odom`` frame is
+  offset from ``map``); the anchor removes that offset exactly.
 * ``compass``: dead reckoning that takes each step's length and its direction relative to the robot
   from ``/odom``, and the robot's heading from ``/compass/heading`` (interpolated at the odometry stamps,
   on the unwrapped angle): ``x_k = x_{k-1} + ds_k cos(theta_c(t_k) + alpha_k)``, same for ``y``, where
   ``alpha_k`` is the step's direction minus the odometry heading (0 driving forward, pi backwards).
 
-Neither knows about kidnaps: after one they are wrong, exactly as odometry on the robot would be.
+Neither knows about kidnaps: after one they are wrong, exactly as odometry on the robot would be. A run
+without a compass has no ``compass`` baseline (``None``), not a copy of the odometry.
 """
 
 from __future__ import annotations
@@ -24,18 +28,20 @@ from histloc_cli.evaluate.sync import GroundTruth, wrap_angle_rad
 from histloc_cli.log.records import SimulationRecord
 
 
-def anchored_baselines(run: SimulationRecord, gt: GroundTruth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(t_ns (N,), odometry (N, 3), compass (N, 3))`` in frame ``map`` at the odometry stamps.
+def anchored_baselines(
+    run: SimulationRecord, gt: GroundTruth
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(t_ns (N,), odometry (N, 3), compass (N, 3) or None)`` in frame ``map`` at the odometry stamps.
 
     Odometry stamps outside the ground truth's span are dropped. Returns empty arrays if the run has no
-    odometry inside that span.
+    odometry inside that span; ``compass`` is None when the run has no (finite) compass reading.
     """
     t = np.asarray(run.odom_t_ns, dtype=np.int64)
     p = np.asarray(run.odom_pose, dtype=np.float64).reshape(-1, 3)
     keep = (t >= gt.t_ns[0]) & (t <= gt.t_ns[-1])
     t, p = t[keep], p[keep]
     if t.size == 0:
-        return t, np.zeros((0, 3)), np.zeros((0, 3))
+        return t, np.zeros((0, 3)), None if _compass_at(run, t) is None else np.zeros((0, 3))
     start = gt.at(t[:1])[0][0]  # (x, y, yaw) of the truth at the first odometry stamp
     odom_yaw = np.unwrap(p[:, 2])
     dth = start[2] - odom_yaw[0]
@@ -46,10 +52,10 @@ def anchored_baselines(run: SimulationRecord, gt: GroundTruth) -> tuple[np.ndarr
     odom[:, 1] = start[1] + s * rel[:, 0] + c * rel[:, 1]
     odom[:, 2] = wrap_angle_rad(odom_yaw + dth)
 
-    compass = np.empty_like(p)
     heading = _compass_at(run, t)
-    if heading is None:  # no compass at all: hold the odometry heading (the baseline degenerates to odometry)
-        heading = odom_yaw + dth
+    if heading is None:
+        return t, odom, None
+    compass = np.empty_like(p)
     step = np.diff(p[:, :2], axis=0)
     ds = np.hypot(step[:, 0], step[:, 1])
     yaw_mid = 0.5 * (odom_yaw[1:] + odom_yaw[:-1])

@@ -1,10 +1,12 @@
 """Error metrics of localization estimates against ground truth (maths only: arrays in, numbers out).
 
 Everything ``histloc report`` writes into ``metrics.json`` is computed here, per *method*: each
-localization estimate file (``histloc``, or the file stem when several are compared) and the two
-baselines the paper compares with, calibrated odometry (``odometry``) and odometry with the compass heading
-(``compass``), both rebuilt from the run's ``/odom`` and ``/compass/heading`` and anchored at the true start
-pose (:mod:`histloc_cli.evaluate.baselines`), so they do not depend on any estimate file.
+localization estimate file (named after the method that made it, ``histloc`` or ``mcl``, or after the file
+stem when several files share a method) and the two baselines the paper compares with, calibrated odometry
+(``odometry``) and odometry with the compass heading (``compass``), both rebuilt from the run's ``/odom``
+and ``/compass/heading`` and anchored at the true start pose (:mod:`histloc_cli.evaluate.baselines`), so
+they do not depend on any estimate file. A run without odometry has no baselines, one without a compass
+no ``compass``. The run may be any ROS 2 log (:mod:`histloc_cli.evaluate.truth`).
 
 Definitions (binding; the report repeats them, from :data:`METRIC_DEFINITIONS`):
 
@@ -41,6 +43,23 @@ Definitions (binding; the report repeats them, from :data:`METRIC_DEFINITIONS`):
   level is OK (0, tracking) rather than WARN (global search) or ERROR. Each estimate is taken to hold from
   its stamp to the next estimate (the last one to the end of the ground truth).
   ``confidently_wrong_fraction`` divides by the time so covered.
+* **Held lock** (every method; DESIGN.md "Real recorded logs", one definition used everywhere): the
+  *lock* is the first estimate ``k`` whose position error is below ``LOCK_ENTER_M`` (0.5 m) and after
+  which every estimate over the next ``LOCK_HOLD_DISTANCE_M`` (10 m) of ground-truth travel stays below
+  ``LOCK_HOLD_M`` (1 m): every ``j >= k`` with ``path_m[j] <= path_m[k] + 10 m`` has error < 1 m, and the
+  evaluated estimates must reach that far (``path_m[last] >= path_m[k] + 10 m``; a lock the run cannot
+  confirm is no lock). ``held_lock_time_s`` is the lock's stamp from the run start,
+  ``held_lock_distance_m`` the ground-truth distance travelled until then; both ``null`` if never.
+  Kidnaps play no part: the rule is applied to the error as it is. From the lock on (all estimates
+  ``j >= k``): ``position_rmse_after_lock_m``, ``orientation_rmse_after_lock_deg``, and
+  ``fraction_over_1m_after_lock``, the *time-weighted* fraction with position error > 1 m (each estimate
+  holds until the next one, the last one until the end of the ground truth).
+* **Relations** (with ``histloc report --relations FILE``): Kümmerle et al. (2009)'s metric over the
+  relation pairs whose two stamps lie inside the method's own time span, the trajectory interpolated at
+  the stamps, each relation estimated as ``inv(P(t1)) P(t2)``: ``relations_trans_error_m`` =
+  ``{mean, std, squared_mean, squared_std, n}`` of ``||t_est - t_rel||`` and ``relations_rot_error_deg``
+  the same of ``|wrap(yaw_est - yaw_rel)|`` in degrees (:mod:`histloc_cli.evaluate.relations`). The
+  baselines are evaluated on their own stamps; the rigid anchoring does not change a relative motion.
 * **CPU** (localizers only): ``cpu_ms_per_update`` is the mean of the per-update CPU time in
   ``/diagnostics``; median, 95th percentile and max beside it. ``null`` when the localizer ran with timing
   recording off (all zeros).
@@ -61,7 +80,9 @@ from typing import Any
 import numpy as np
 
 from histloc_cli.evaluate.baselines import anchored_baselines
+from histloc_cli.evaluate.relations import Relations, relations_metrics, resolve_stamps
 from histloc_cli.evaluate.sync import GroundTruth, wrap_angle_rad
+from histloc_cli.evaluate.truth import RunLog
 from histloc_cli.log.records import LocalizationRecord, SimulationRecord
 
 METRICS_SCHEMA_VERSION = 1
@@ -77,6 +98,12 @@ WRONG_THRESHOLD_M = 1.0
 #: localizer's value is dominated by its pose noise and its jumps before convergence, which do not grow
 #: with distance (0.45 m/m at 1 m, 0.08 at 5 m).
 RPE_DELTA_M = 1.0
+
+#: Held lock (DESIGN.md "Real recorded logs"): enter below 0.5 m, then stay below 1 m for 10 m of travel.
+#: Fixed by the contract (the key names say "1m"), so not settings.
+LOCK_ENTER_M = 0.5
+LOCK_HOLD_M = 1.0
+LOCK_HOLD_DISTANCE_M = 10.0
 
 DIAG_OK = 0  # diagnostic_msgs/DiagnosticStatus.OK: the localizer is tracking (certain)
 
@@ -141,6 +168,20 @@ METRIC_DEFINITIONS: tuple[tuple[str, str, str], ...] = (
     ("recovery_time_s", "s", "time from the kidnap to recovery (worst kidnap)"),
     ("recovery_distance_m", "m", "ground-truth distance from the kidnap to recovery (worst kidnap)"),
     (
+        "held_lock_time_s",
+        "s",
+        "run time of the first estimate with error < 0.5 m after which every estimate over the next 10 m "
+        "of travel stays < 1 m",
+    ),
+    ("held_lock_distance_m", "m", "ground-truth distance travelled until the held lock"),
+    ("position_rmse_after_lock_m", "m", "position RMSE over the estimates from the held lock on"),
+    ("orientation_rmse_after_lock_deg", "deg", "orientation RMSE over the estimates from the held lock on"),
+    (
+        "fraction_over_1m_after_lock",
+        "-",
+        "time-weighted fraction from the held lock on with position error > 1 m",
+    ),
+    (
         "confidently_wrong_s",
         "s",
         "time with position error above the wrong threshold while the "
@@ -155,6 +196,22 @@ METRIC_DEFINITIONS: tuple[tuple[str, str, str], ...] = (
     ("hypotheses_mean", "-", "mean number of live hypotheses per update"),
     ("hypotheses_max", "-", "largest number of live hypotheses"),
     ("hypotheses_final", "-", "live hypotheses at the last update"),
+)
+
+#: (key, unit, definition) of the relations metrics (only with ``--relations``); each value is a dict
+#: ``{mean, std, squared_mean, squared_std, n}``.
+RELATION_DEFINITIONS: tuple[tuple[str, str, str], ...] = (
+    (
+        "relations_trans_error_m",
+        "m",
+        "Kümmerle et al. 2009: ||t(inv(P(t1)) P(t2)) - t_rel|| over the relation pairs inside the "
+        "method's time span (mean, std; squared errors: squared_mean, squared_std [m^2])",
+    ),
+    (
+        "relations_rot_error_deg",
+        "deg",
+        "|wrap(yaw(inv(P(t1)) P(t2)) - yaw_rel)| over the same pairs (squared errors in deg^2)",
+    ),
 )
 
 
@@ -274,6 +331,31 @@ def relative_errors(
     return trans, yaw, dist
 
 
+def held_lock_index(
+    error_m: np.ndarray,
+    path_m: np.ndarray,
+    *,
+    enter_m: float = LOCK_ENTER_M,
+    hold_m: float = LOCK_HOLD_M,
+    hold_distance_m: float = LOCK_HOLD_DISTANCE_M,
+) -> int | None:
+    """Index of the held lock (module docstring) in ``error_m`` ``(n,)`` with ``path_m`` ``(n,)``
+    (non-decreasing ground-truth distance at each sample); None if there is none.
+
+    ``k`` is the first index with ``error_m[k] < enter_m``, ``path_m[-1] >= path_m[k] + hold_distance_m``
+    and ``error_m[j] < hold_m`` for every ``j >= k`` with ``path_m[j] <= path_m[k] + hold_distance_m``.
+    """
+    e = np.asarray(error_m, dtype=np.float64)
+    s = np.asarray(path_m, dtype=np.float64)
+    if e.size == 0:
+        return None
+    bad = np.concatenate(([0], np.cumsum(~(e < hold_m))))  # bad[i] = samples >= hold_m among [0, i)
+    end = np.searchsorted(s, s + hold_distance_m, side="right")  # first index past each window
+    ok = (e < enter_m) & (s[-1] >= s + hold_distance_m) & (bad[end] == bad[np.arange(e.size)])
+    hit = np.flatnonzero(ok)
+    return int(hit[0]) if hit.size else None
+
+
 def position_nees(error_xy: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """``e^T Sigma^-1 e`` per sample for ``error_xy`` ``(n, 2)`` and ``cov`` ``(n, 3, 3)`` (its x/y block).
 
@@ -313,6 +395,7 @@ class MethodSeries:
     certain: np.ndarray | None = None  # bool (n,) diagnostics level OK, localizers only
     settle_t_s: list[float | None] = field(default_factory=list)  # per segment: convergence/recovery time
     converged_mask: np.ndarray | None = None  # bool (n,) samples after convergence/recovery
+    lock_index: int | None = None  # first sample of the held lock (None: never)
 
 
 @dataclass
@@ -323,6 +406,7 @@ class RunEvaluation:
     ground_truth: GroundTruth
     series: dict[str, MethodSeries]
     settings: EvaluationSettings
+    run: RunLog | None = None  # the run side as read (topics, source), for the report and figures
 
 
 def pair_with_ground_truth(
@@ -434,6 +518,19 @@ def _method_metrics(
             for i, k in enumerate(kid)
         ]
 
+    lock = held_lock_index(err, series.path_m)
+    series.lock_index = lock
+    out["held_lock_time_s"] = None if lock is None else float(series.t_s[lock])
+    out["held_lock_distance_m"] = None if lock is None else float(series.path_m[lock])
+    out["position_rmse_after_lock_m"] = None if lock is None else rmse(err[lock:])
+    out["orientation_rmse_after_lock_deg"] = None if lock is None else rmse(yaw_deg[lock:])
+    out["fraction_over_1m_after_lock"] = None
+    if lock is not None:
+        hold = hold_durations_s(series.t_s, gt.duration_s)[lock:]
+        total = float(np.sum(hold))
+        if total > 0:
+            out["fraction_over_1m_after_lock"] = float(np.sum(hold[err[lock:] > LOCK_HOLD_M])) / total
+
     trans, yaw, dist = relative_errors(
         pose_est=series.pose,
         pose_gt=series.gt_pose,
@@ -502,26 +599,83 @@ def scenario_sha256(run: SimulationRecord) -> str:
     return stored if stored else hashlib.sha256(run.scenario_yaml.encode("utf-8")).hexdigest()
 
 
+def _as_run_log(run: SimulationRecord | RunLog) -> RunLog:
+    return run if isinstance(run, RunLog) else RunLog.from_simulation(run)
+
+
+def _run_block(run: RunLog, gt: GroundTruth) -> dict[str, Any]:
+    rec = run.record
+    block: dict[str, Any] = {
+        "scenario": run.name,
+        "scenario_sha256": scenario_sha256(rec) if run.is_simulation else run.histloc_metadata.get(
+            "scenario_sha256"
+        ),
+        "seed": run.seed,
+        "duration_s": float(rec.duration_s),
+        "distance_m": gt.distance_m,
+        "ground_truth_samples": int(gt.t_ns.size),
+        "kidnaps": [
+            {"t_s": float(gt.seconds(np.array([k.t_ns]))[0]), "to": [float(v) for v in k.to_pose]}
+            for k in sorted(rec.kidnaps, key=lambda k: k.t_ns)
+        ],
+    }
+    if not run.is_simulation:
+        # only for logs histloc did not simulate, so a simulation's metrics.json keeps its layout
+        block["source"] = {
+            "kind": run.source,
+            "truth_topic": run.topics.truth,
+            "odometry_topic": run.topics.odom if run.has_odometry else None,
+            "compass_topic": run.topics.compass if run.has_compass else None,
+            "map_topic": run.topics.map if run.has_map else None,
+        }
+    return block
+
+
+def _baselines_text(run: RunLog) -> str:
+    if not run.has_odometry:
+        return f"none: the run has no odometry on {run.topics.odom}"
+    if run.is_simulation and run.has_compass:
+        return "rebuilt from the run's /odom and /compass/heading, anchored at the true start pose"
+    if run.has_compass:
+        return (
+            f"rebuilt from the run's {run.topics.odom} and {run.topics.compass}, anchored at the true "
+            "start pose"
+        )
+    return (
+        f"odometry rebuilt from the run's {run.topics.odom}, anchored at the true start pose; no compass "
+        f"baseline (no {run.topics.compass} in the run)"
+    )
+
+
 def evaluate(
-    run: SimulationRecord,
+    run: SimulationRecord | RunLog,
     locs: Mapping[str, LocalizationRecord],
     *,
     settings: EvaluationSettings | None = None,
+    relations: Relations | None = None,
 ) -> RunEvaluation:
     """Evaluate every estimate in ``locs`` (name -> record) and the baselines against ``run``'s ground truth.
 
-    The baselines (``odometry``, ``compass``) come from the run itself (:func:`anchored_baselines`). Raises
-    ``ValueError`` for unusable input (no ground truth, no estimates, clashing names); the report checks
-    files first and raises input errors with file names.
+    ``run`` is a simulation record or a :class:`~histloc_cli.evaluate.truth.RunLog` read from any log. The
+    baselines (``odometry``, ``compass``) come from the run itself (:func:`anchored_baselines`): none
+    without odometry, no ``compass`` without a compass. With ``relations`` every method also gets the
+    relations metric. Raises ``ValueError`` for unusable input (no ground truth, no estimates, clashing
+    names); the report checks files first and raises input errors with file names.
     """
     cfg = settings or EvaluationSettings()
+    rl = _as_run_log(run)
+    rec = rl.record
     if not locs:
         raise ValueError("no localization record to evaluate")
     for name in locs:
         if name in ("odometry", "compass"):
             raise ValueError(f"estimate name {name!r} clashes with a baseline")
-    kidnap_t = np.array(sorted(k.t_ns for k in run.kidnaps), dtype=np.int64)
-    gt = GroundTruth.from_arrays(run.gt_t_ns, run.gt_pose, kidnap_t)
+    kidnap_t = np.array(sorted(k.t_ns for k in rec.kidnaps), dtype=np.int64)
+    gt = GroundTruth.from_arrays(rec.gt_t_ns, rec.gt_pose, kidnap_t)
+    stamps = None
+    if relations is not None:
+        known = np.concatenate([rl.sensor_t_ns, np.asarray(rec.gt_t_ns, dtype=np.int64)])
+        stamps = resolve_stamps(relations, known)
     series: dict[str, MethodSeries] = {}
     methods: dict[str, Any] = {}
     for name, loc in locs.items():
@@ -536,36 +690,40 @@ def evaluate(
         )
         series[name] = s
         methods[name] = _method_metrics(s, gt, cfg, loc)
-    base_t, base_odom, base_compass = anchored_baselines(run, gt)
-    for name, pose in (("odometry", base_odom), ("compass", base_compass)):
-        if pose.shape[0] == 0:
-            continue
-        s = pair_with_ground_truth(gt, name=name, kind=MethodKind.baseline, t_ns=base_t, pose=pose)
-        series[name] = s
-        methods[name] = _method_metrics(s, gt, cfg, None)
+        if relations is not None and stamps is not None:
+            methods[name].update(relations_metrics(loc.pose_t_ns, loc.pose, relations, stamps))
+    if rl.has_odometry:
+        base_t, base_odom, base_compass = anchored_baselines(rec, gt)
+        candidates = [("odometry", base_odom)]
+        if rl.has_compass and base_compass is not None:
+            candidates.append(("compass", base_compass))
+        for name, pose in candidates:
+            if pose.shape[0] == 0:
+                continue
+            s = pair_with_ground_truth(gt, name=name, kind=MethodKind.baseline, t_ns=base_t, pose=pose)
+            series[name] = s
+            methods[name] = _method_metrics(s, gt, cfg, None)
+            if relations is not None and stamps is not None:
+                methods[name].update(relations_metrics(base_t, pose, relations, stamps))
     metrics: dict[str, Any] = {
         "schema_version": METRICS_SCHEMA_VERSION,
-        "run": {
-            "scenario": run.scenario_name,
-            "scenario_sha256": scenario_sha256(run),
-            "seed": int(run.seed),
-            "duration_s": float(run.duration_s),
-            "distance_m": gt.distance_m,
-            "ground_truth_samples": int(gt.t_ns.size),
-            "kidnaps": [
-                {"t_s": float(gt.seconds(np.array([k.t_ns]))[0]), "to": [float(v) for v in k.to_pose]}
-                for k in sorted(run.kidnaps, key=lambda k: k.t_ns)
-            ],
-        },
+        "run": _run_block(rl, gt),
         "settings": cfg.as_dict(),
         "methods": methods,
-        "baselines": "rebuilt from the run's /odom and /compass/heading, anchored at the true start pose",
+        "baselines": _baselines_text(rl),
     }
-    return RunEvaluation(metrics=metrics, ground_truth=gt, series=series, settings=cfg)
+    if relations is not None and stamps is not None:
+        metrics["relations"] = {
+            "file": relations.file_name,
+            "relations": relations.size,
+            "stamps_repaired": stamps.repaired,
+            "stamps_unmatched": stamps.unmatched,
+        }
+    return RunEvaluation(metrics=metrics, ground_truth=gt, series=series, settings=cfg, run=rl)
 
 
 def evaluate_run(
-    run: SimulationRecord,
+    run: SimulationRecord | RunLog,
     locs: Mapping[str, LocalizationRecord],
     *,
     converge_threshold_m: float = CONVERGE_THRESHOLD_M,

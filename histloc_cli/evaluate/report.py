@@ -1,5 +1,11 @@
 """``histloc report``: read a run and its estimate files, check they belong together, write the report.
 
+The run may be any ROS 2 MCAP with a ground-truth topic (:mod:`histloc_cli.evaluate.truth`); a histloc
+simulation log is read as before. Each estimate file is named after the method that made it (its histloc
+metadata ``method``: ``histloc`` when absent, ``mcl`` for the Monte Carlo baseline); only estimate files
+sharing a method are named after their file stems. With ``--relations FILE`` every method also gets the
+relations metric of Kümmerle et al. (:mod:`histloc_cli.evaluate.relations`).
+
 The report directory ``DIR`` holds ``metrics.json`` (DESIGN.md "Report" keys, see
 :mod:`histloc_cli.evaluate.metrics` for every definition), a self-contained ``report.html`` (figures
 embedded as data URIs), ``report.md`` (figures linked), ``figures/*.png`` and ``tum/*.tum`` (the
@@ -26,7 +32,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +42,11 @@ from histloc_cli import __version__
 from histloc_cli.errors import InputError, LogFormatError
 from histloc_cli.evaluate.metrics import (
     CONVERGE_THRESHOLD_M,
+    LOCK_ENTER_M,
+    LOCK_HOLD_DISTANCE_M,
+    LOCK_HOLD_M,
     METRIC_DEFINITIONS,
+    RELATION_DEFINITIONS,
     RPE_DELTA_M,
     WRONG_THRESHOLD_M,
     EvaluationSettings,
@@ -45,12 +55,16 @@ from histloc_cli.evaluate.metrics import (
     evaluate,
     scenario_sha256,
 )
+from histloc_cli.evaluate.relations import Relations, parse_relations
+from histloc_cli.evaluate.truth import RunLog, RunTopics, load_run, sorted_unique
 from histloc_cli.evaluate.tum import format_tum
 from histloc_cli.log.records import LocalizationRecord, SimulationRecord
 from histloc_cli.maps import atomic_write_bytes
 
-#: Name of the estimate when the report has a single estimate file.
+#: Name of an estimate whose file does not say which method made it (histloc metadata ``method``).
 SINGLE_ESTIMATE_NAME = "histloc"
+#: Topics an estimate file without histloc metadata may carry its estimates on, in order of preference.
+FOREIGN_ESTIMATE_TOPICS = ("/localization/pose", "/amcl_pose", "/pose")
 BASELINE_NAMES = ("odometry", "compass")
 #: Entries a histloc report directory may contain; only such a directory is ever replaced.
 REPORT_ENTRIES = frozenset({"metrics.json", "report.html", "report.md", "figures", "tum"})
@@ -77,16 +91,90 @@ class ReportResult:
 # --------------------------------------------------------------------------------------------- inputs
 
 
-def _read_simulation(path: Path) -> SimulationRecord:
-    from histloc_cli.log.reader import load_simulation
+def _read_simulation(path: Path) -> RunLog | SimulationRecord:
+    """The run log with the default topics (tests swap this for a lookup of records)."""
+    return load_run(path)
 
-    return load_simulation(path)
+
+def _read_run(path: Path, topics: RunTopics) -> RunLog | SimulationRecord:
+    return _read_simulation(path) if topics.is_default else load_run(path, topics=topics)
 
 
 def _read_localization(path: Path) -> LocalizationRecord:
+    from histloc_cli.log.errors import WrongLogKindError
     from histloc_cli.log.reader import load_localization
 
-    return load_localization(path)
+    try:
+        return load_localization(path)
+    except WrongLogKindError as exc:
+        if "no histloc metadata" not in str(exc):
+            raise
+        foreign = read_foreign_estimates(path)
+        if foreign is None:
+            raise
+        return foreign
+
+
+def read_foreign_estimates(path: Path) -> LocalizationRecord | None:
+    """Estimates of a log without histloc metadata: the first of :data:`FOREIGN_ESTIMATE_TOPICS` it has, as
+    ``PoseWithCovarianceStamped``, ``PoseStamped`` or ``Odometry`` (header stamps; frame ``map`` assumed).
+
+    The method is named after the file stem (the file does not say what made it). No diagnostics,
+    hypotheses or grids: those metrics and figures are left out. None if there is no such topic.
+    """
+    from histloc_cli.log import topics as T
+    from histloc_cli.log.reader import LogReader
+
+    usable = (T.POSE_WITH_COVARIANCE_STAMPED, T.POSE_STAMPED, T.ODOMETRY)
+    with LogReader(path) as r:
+        have = r.topics()
+        topic = next((t for t in FOREIGN_ESTIMATE_TOPICS if have.get(t) in usable), None)
+        if topic is None:
+            return None
+        cols = r.read_columns(topic)
+    stamp = np.asarray(cols["stamp_ns"], dtype=np.int64)
+    t = stamp if stamp.size and bool(np.any(stamp != 0)) else np.asarray(cols["t_ns"], dtype=np.int64)
+    n = t.size
+    cov6 = cols.get("covariance")
+    cov = np.zeros((n, 3, 3))
+    if cov6 is not None and np.asarray(cov6).shape == (n, 6, 6):
+        c6 = np.asarray(cov6, dtype=np.float64)
+        keep = [0, 1, 5]
+        cov = c6[:, keep][:, :, keep]
+    packed = np.column_stack([cols["x"], cols["y"], cols["yaw"], cov.reshape(n, 9)]).astype(np.float64)
+    t, packed = sorted_unique(t, packed.reshape(n, 12))
+    from histloc_cli.maps import GridMap
+
+    return LocalizationRecord(
+        source_log="",
+        source_metadata={},
+        config_yaml="",
+        grid=GridMap(np.full((1, 1), -1, dtype=np.int8), 1.0, 0.0, 0.0, name="none"),
+        pose_t_ns=t,
+        pose=np.ascontiguousarray(packed[:, :3]),
+        pose_cov=np.ascontiguousarray(packed[:, 3:]).reshape(-1, 3, 3),
+        hyp_offsets=np.zeros(t.size + 1, dtype=np.int64),
+        hyp_pose=np.zeros((0, 3)),
+        hyp_prob=np.zeros(0),
+        diag_n_hypotheses=np.zeros(0, dtype=np.int32),
+        diag_max_probability=np.zeros(0),
+        diag_cpu_ms=np.zeros(0),
+        diag_level=np.zeros(0, dtype=np.uint8),
+        diag_mode=[],
+        belief_t_ns=np.zeros(0, dtype=np.int64),
+        belief=[],
+        belief_resolution_m=0.0,
+        belief_origin=(0.0, 0.0),
+        baseline_odom_t_ns=np.zeros(0, dtype=np.int64),
+        baseline_odom_pose=np.zeros((0, 3)),
+        baseline_compass_pose=np.zeros((0, 3)),
+        local_grid_t_ns=np.zeros(0, dtype=np.int64),
+        local_grids=[],
+        local_grid_resolution_m=0.0,
+        polar_t_ns=np.zeros(0, dtype=np.int64),
+        polar_histograms=np.zeros((0, 360), dtype=np.float32),
+        metadata={"method": path.stem, "estimate_topic": topic},
+    )
 
 
 def _load(path: Path, what: str, reader: Any) -> Any:
@@ -103,23 +191,31 @@ def _load(path: Path, what: str, reader: Any) -> Any:
         raise LogFormatError(f"cannot read this file as a {what} ({detail})", file=path) from exc
 
 
-def estimate_names(loc_paths: Sequence[str | Path]) -> list[str]:
-    """Method names for the estimate files: ``histloc`` for one file, else each file's stem."""
+def method_of(loc: LocalizationRecord) -> str:
+    """The method that made an estimate file: its histloc metadata ``method``, else ``histloc``."""
+    name = str(loc.metadata.get("method", "")).strip()
+    return name or SINGLE_ESTIMATE_NAME
+
+
+def estimate_names(loc_paths: Sequence[str | Path], methods: Sequence[str] | None = None) -> list[str]:
+    """Names of the estimate files in the report: each file's method (``methods``, one per file; all
+    ``histloc`` when not given), except that files sharing a method are named after their file stems."""
     paths = [Path(p) for p in loc_paths]
-    if len(paths) == 1:
-        return [SINGLE_ESTIMATE_NAME]
-    names = [p.stem for p in paths]
+    meths = list(methods) if methods is not None else [SINGLE_ESTIMATE_NAME] * len(paths)
+    if len(meths) != len(paths):
+        raise ValueError("one method name per estimate file expected")
+    names = [m if meths.count(m) == 1 else p.stem for m, p in zip(meths, paths, strict=True)]
     for i, (name, p) in enumerate(zip(names, paths, strict=True)):
         if name in BASELINE_NAMES:
             raise InputError(
-                f"an estimate file may not be named {name!r} (a built-in baseline has that "
+                f"an estimate may not be named {name!r} (a built-in baseline has that "
                 "name); rename the file",
                 file=p,
             )
         if name in names[:i]:
             raise InputError(
-                f"two estimate files are named {name!r} (the report names each estimate after "
-                "its file stem); rename one of them",
+                f"two estimate files are named {name!r} (the report names estimates of the same "
+                "method after their file stems); rename one of them",
                 file=p,
             )
     return names
@@ -132,8 +228,21 @@ def _source_identity(loc: LocalizationRecord) -> tuple[str | None, str | None]:
     return (sha or None), (None if seed is None else str(seed).strip())
 
 
-def check_inputs(run: SimulationRecord, run_path: Path, loc: LocalizationRecord, loc_path: Path) -> None:
-    """Raise an input error unless ``loc`` was made from ``run`` and both hold what the report needs."""
+#: Keys of a run's histloc metadata that are not compared with an estimate file's copy of it.
+_UNCOMPARED_SOURCE_KEYS = frozenset({"histloc_version"})
+#: Keys an estimate file may carry the SHA-256 of its source log's bytes under.
+SOURCE_SHA256_KEYS = ("source_sha256", "source_log_sha256")
+
+
+def check_inputs(run: RunLog, run_path: Path, loc: LocalizationRecord, loc_path: Path) -> None:
+    """Raise an input error unless ``loc`` can be evaluated against ``run``.
+
+    Which run an estimate file was made from is checked with what both files say: for a histloc
+    simulation, the scenario SHA-256 and seed; for another histloc log (an imported one), its histloc
+    metadata as copied into the estimate file; else the SHA-256 of the run file's bytes if the estimate
+    file records it, else the source file name. A file that says nothing (a foreign estimate log) is
+    evaluated unchecked.
+    """
     if np.asarray(loc.pose_t_ns).size == 0:
         raise LogFormatError(
             "has no localization estimates; expected messages on /localization/pose "
@@ -141,14 +250,66 @@ def check_inputs(run: SimulationRecord, run_path: Path, loc: LocalizationRecord,
             file=loc_path,
             field="/localization/pose",
         )
-    sha, seed = _source_identity(loc)
-    if sha is None or seed is None:
-        raise LogFormatError(
-            "does not say which run it was made from; expected scenario_sha256 and seed of "
-            "the source log in its histloc metadata",
+    _check_same_run(run, run_path, loc, loc_path)
+    t = np.asarray(loc.pose_t_ns, dtype=np.int64)
+    gt_t = np.asarray(run.record.gt_t_ns, dtype=np.int64)
+    if not bool(np.any((t >= gt_t[0]) & (t <= gt_t[-1]))):
+        raise InputError(
+            f"no estimate lies within the ground truth of {run_path.name} in time; expected "
+            "estimates stamped during the run",
             file=loc_path,
-            field="metadata.source_scenario_sha256",
+            field="/localization/pose",
         )
+
+
+def _check_same_run(run: RunLog, run_path: Path, loc: LocalizationRecord, loc_path: Path) -> None:
+    sha, seed = _source_identity(loc)
+    if run.is_simulation and sha is not None and seed is not None:
+        _check_simulation_identity(run.record, run_path, sha, seed, loc_path)
+        return
+    if run.histloc_metadata and loc.source_metadata:
+        for key in sorted(set(run.histloc_metadata) & set(loc.source_metadata) - _UNCOMPARED_SOURCE_KEYS):
+            if run.histloc_metadata[key] != loc.source_metadata[key]:
+                raise RunMismatchError(
+                    f"this estimate file was made from another log ({key} = "
+                    f"{_short(loc.source_metadata[key])!r}) than {run_path.name} ({key} = "
+                    f"{_short(run.histloc_metadata[key])!r}); give the log it was localized from",
+                    file=loc_path,
+                    field=f"metadata.source_metadata.{key}",
+                )
+        return
+    claimed = next((loc.metadata[k] for k in SOURCE_SHA256_KEYS if loc.metadata.get(k)), None)
+    if claimed is None:
+        claimed = next(
+            (loc.source_metadata[k] for k in SOURCE_SHA256_KEYS if loc.source_metadata.get(k)), None
+        )
+    if claimed is not None:
+        actual = run.file_sha256()
+        if actual is not None and actual != claimed.strip().lower():
+            raise RunMismatchError(
+                f"this estimate file was made from a log with sha256 {claimed[:12]}, but {run_path.name} "
+                f"has sha256 {actual[:12]}; give the log it was localized from",
+                file=loc_path,
+                field="metadata.source_sha256",
+            )
+        return
+    source = Path(loc.source_log).name if loc.source_log else ""
+    if source and source != run_path.name:
+        raise RunMismatchError(
+            f"this estimate file was localized from {source!r}, not {run_path.name!r}; give the log it "
+            "was localized from",
+            file=loc_path,
+            field="metadata.source_log",
+        )
+
+
+def _short(value: str, n: int = 40) -> str:
+    return value if len(value) <= n else value[: n - 3] + "..."
+
+
+def _check_simulation_identity(
+    run: SimulationRecord, run_path: Path, sha: str, seed: str, loc_path: Path
+) -> None:
     run_sha = scenario_sha256(run)
     if sha != run_sha or seed != str(run.seed):
         what = "seed" if sha == run_sha else "scenario"
@@ -159,38 +320,23 @@ def check_inputs(run: SimulationRecord, run_path: Path, loc: LocalizationRecord,
             file=loc_path,
             field=f"metadata.source_{'seed' if what == 'seed' else 'scenario_sha256'}",
         )
-    t = np.asarray(loc.pose_t_ns, dtype=np.int64)
-    gt_t = np.asarray(run.gt_t_ns, dtype=np.int64)
-    if not bool(np.any((t >= gt_t[0]) & (t <= gt_t[-1]))):
-        raise InputError(
-            f"no estimate lies within the ground truth of {run_path.name} in time; expected "
-            "estimates stamped during the run",
-            file=loc_path,
-            field="/localization/pose",
-        )
 
 
-def check_run(run: SimulationRecord, run_path: Path) -> None:
-    t = np.asarray(run.gt_t_ns)
+def check_run(run: RunLog, run_path: Path) -> None:
+    """Raise unless the run has usable ground truth (odometry is optional: without it, no baselines)."""
+    topic = run.topics.truth
+    rec = run.record
+    t = np.asarray(rec.gt_t_ns)
     if t.size == 0:
         raise LogFormatError(
-            "the run is empty: no ground-truth poses; expected messages on "
-            "/ground_truth/pose (a log written by histloc simulate)",
+            f"the run is empty: no ground-truth poses; expected messages on {topic}",
             file=run_path,
-            field="/ground_truth/pose",
+            field=topic,
         )
     if t.size > 1 and not bool(np.all(np.diff(t) > 0)):
-        raise LogFormatError(
-            "ground-truth stamps are not strictly increasing", file=run_path, field="/ground_truth/pose"
-        )
-    if np.asarray(run.odom_t_ns).size == 0:
-        raise LogFormatError(
-            "has no odometry, which the baselines are built from; expected messages on /odom",
-            file=run_path,
-            field="/odom",
-        )
-    if not bool(np.all(np.isfinite(np.asarray(run.gt_pose, dtype=np.float64)))):
-        raise LogFormatError("ground-truth poses must be finite", file=run_path, field="/ground_truth/pose")
+        raise LogFormatError("ground-truth stamps are not strictly increasing", file=run_path, field=topic)
+    if not bool(np.all(np.isfinite(np.asarray(rec.gt_pose, dtype=np.float64)))):
+        raise LogFormatError("ground-truth poses must be finite", file=run_path, field=topic)
 
 
 def check_out_dir(out_dir: Path) -> None:
@@ -273,8 +419,39 @@ def summary_columns(metrics: Mapping[str, Any]) -> list[tuple[str, str, str]]:
             ("recovery_time_s", "t_recov", "s"),
             ("recovery_distance_m", "d_recov", "m"),
         ]
+    cols += [
+        ("held_lock_distance_m", "d_lock", "m"),
+        ("position_rmse_after_lock_m", "lock RMSE", "m"),
+        ("fraction_over_1m_after_lock", ">1m lock", ""),
+    ]
+    if "relations" in metrics:
+        cols += [
+            ("relations_trans_error_m.mean", "rel trans", "m"),
+            ("relations_rot_error_deg.mean", "rel rot", "deg"),
+        ]
     cols += [("confidently_wrong_s", "conf wrong", "s"), ("cpu_ms_per_update", "CPU/update", "ms")]
     return cols
+
+
+def metric_value(method: Mapping[str, Any], key: str) -> Any:
+    """``method[key]``, where ``a.b`` reads ``method[a][b]`` (the relations statistics); None if absent."""
+    head, _, tail = key.partition(".")
+    value = method.get(head)
+    if tail:
+        return value.get(tail) if isinstance(value, Mapping) else None
+    return value
+
+
+def fmt_relation(stats: Any) -> str:
+    """A relations statistic as ``mean ± std (n)``; ``-`` when undefined."""
+    if not isinstance(stats, Mapping) or stats.get("mean") is None:
+        return "-"
+    return f"{fmt(stats['mean'])} ± {fmt(stats['std'])} (n = {stats['n']})"
+
+
+def run_title(run: Mapping[str, Any]) -> str:
+    """``scenario, seed N`` (or just the name when the log has no seed)."""
+    return f"{run['scenario']}, seed {run['seed']}" if run.get("seed") is not None else str(run["scenario"])
 
 
 def method_order(metrics: Mapping[str, Any]) -> list[str]:
@@ -293,7 +470,7 @@ def summary_table(metrics: Mapping[str, Any], *, order: Sequence[str] | None = N
     header = ["method", *[h for _k, h, _u in cols]]
     units = ["", *[f"[{u}]" if u else "" for _k, _h, u in cols]]
     names = list(order) if order is not None else method_order(metrics)
-    rows = [[name, *[fmt(metrics["methods"][name].get(k)) for k, _h, _u in cols]] for name in names]
+    rows = [[name, *[fmt(metric_value(metrics["methods"][name], k)) for k, _h, _u in cols]] for name in names]
     widths = [max(len(r[i]) for r in [header, units, *rows]) for i in range(len(header))]
 
     def line(cells: list[str]) -> str:
@@ -303,8 +480,9 @@ def summary_table(metrics: Mapping[str, Any], *, order: Sequence[str] | None = N
         return text.rstrip()
 
     run = metrics["run"]
+    seed = f" (seed {run['seed']})" if run.get("seed") is not None else ""
     title = (
-        f"{run['scenario']} (seed {run['seed']}): {fmt(run['duration_s'])} s, {fmt(run['distance_m'])} m "
+        f"{run['scenario']}{seed}: {fmt(run['duration_s'])} s, {fmt(run['distance_m'])} m "
         f"travelled, {len(run['kidnaps'])} kidnap(s)"
     )
     rule = "-" * len(line(header))
@@ -329,6 +507,13 @@ def _definitions_text(settings: EvaluationSettings) -> list[str]:
         "localizer's diagnostics report OK (tracking); each estimate holds until the next one.",
         f"Relative errors compare the motion between estimates about {settings.rpe_delta_m:g} m of travel "
         "apart with the true motion, divided by the distance travelled.",
+        f"Held lock: the first estimate whose position error is below {LOCK_ENTER_M:g} m and after which "
+        f"every estimate over the next {LOCK_HOLD_DISTANCE_M:g} m of ground-truth travel stays below "
+        f"{LOCK_HOLD_M:g} m (the run must go on that far); the after-lock metrics use every estimate from "
+        "the lock on, the fraction over 1 m weighted by time.",
+        "Relations (with --relations): Kümmerle et al. (2009): for each relation pair (t1, t2) inside the "
+        "method's time span, the motion inv(P(t1)) P(t2) of the interpolated trajectory against the "
+        "file's (dx, dy, yaw); mean ± std of the translational and rotational errors and of their squares.",
     ]
 
 
@@ -339,6 +524,20 @@ def _inputs_block(
         "run": run_file,
         "estimates": {name: {"file": loc_files[name], "source_log": locs[name].source_log} for name in locs},
     }
+
+
+def _source_text(runm: Mapping[str, Any], *, code: str) -> str:
+    """``, a ROS 2 log; truth from /topic`` for runs histloc did not simulate; empty for simulations."""
+    src = runm.get("source")
+    if not src:
+        return ""
+    return f", a {src['kind']}; ground truth from {code}{src['truth_topic']}{code}"
+
+
+def _fmt_squared(stats: Any) -> str:
+    if not isinstance(stats, Mapping) or stats.get("squared_mean") is None:
+        return "-"
+    return f"{fmt(stats['squared_mean'])} ± {fmt(stats['squared_std'])}"
 
 
 def render_markdown(
@@ -353,19 +552,31 @@ def render_markdown(
     runm = m["run"]
     methods = m["methods"]
     names = list(ev.series)
-    out: list[str] = [f"# histloc report: {runm['scenario']}, seed {runm['seed']}", ""]
+    out: list[str] = [f"# histloc report: {run_title(runm)}", ""]
+    sha = runm.get("scenario_sha256")
     out += [
-        f"- run: `{inputs['run']}`, scenario `{runm['scenario']}` (sha256 `{runm['scenario_sha256'][:16]}`), "
-        f"seed {runm['seed']}",
+        f"- run: `{inputs['run']}`, scenario `{runm['scenario']}`"
+        + (f" (sha256 `{sha[:16]}`)" if sha else "")
+        + (f", seed {runm['seed']}" if runm.get("seed") is not None else "")
+        + _source_text(runm, code="`"),
         f"- duration {fmt(runm['duration_s'])} s, {fmt(runm['distance_m'])} m travelled, "
         f"{runm['ground_truth_samples']} ground-truth poses, {len(runm['kidnaps'])} kidnap(s)",
     ]
     for name, info in inputs["estimates"].items():
         out.append(f"- estimate `{name}`: `{info['file']}` (localized from `{info['source_log']}`)")
-    out.append(
-        "- baselines `odometry` (calibrated odometry) and `compass` (odometry + compass heading), rebuilt "
-        "from the run's `/odom` and `/compass/heading` and started at the true start pose"
-    )
+    if "compass" in methods and "source" not in runm:
+        out.append(
+            "- baselines `odometry` (calibrated odometry) and `compass` (odometry + compass heading), "
+            "rebuilt from the run's `/odom` and `/compass/heading` and started at the true start pose"
+        )
+    else:
+        out.append(f"- baselines: {m['baselines']}")
+    if "relations" in m:
+        r = m["relations"]
+        out.append(
+            f"- relations: `{r['file']}`, {r['relations']} pairs ({r['stamps_repaired']} stamps repaired, "
+            f"{r['stamps_unmatched']} matched no scan stamp)"
+        )
     s = m["settings"]
     out.append(
         f"- settings: converge_threshold_m = {s['converge_threshold_m']:g}, wrong_threshold_m = "
@@ -376,7 +587,9 @@ def render_markdown(
     out.append("| method | " + " | ".join(f"{h} [{u}]" if u else h for _k, h, u in cols) + " |")
     out.append("|---|" + "---:|" * len(cols))
     for name in names:
-        out.append(f"| {name} | " + " | ".join(fmt(methods[name].get(k)) for k, _h, _u in cols) + " |")
+        out.append(
+            f"| {name} | " + " | ".join(fmt(metric_value(methods[name], k)) for k, _h, _u in cols) + " |"
+        )
     out += ["", "## All metrics", ""]
     out.append("| metric | unit | " + " | ".join(names) + " |")
     out.append("|---|---|" + "---:|" * len(names))
@@ -384,6 +597,19 @@ def render_markdown(
         if key not in methods[names[0]]:
             continue
         out.append(f"| `{key}` | {unit} | " + " | ".join(fmt(methods[n].get(key)) for n in names) + " |")
+    if "relations" in m:
+        out += ["", "## Relations (Kümmerle et al. 2009)", ""]
+        out.append("| metric | unit | " + " | ".join(names) + " |")
+        out.append("|---|---|" + "---:|" * len(names))
+        for key, unit, _text in RELATION_DEFINITIONS:
+            out.append(
+                f"| `{key}` | {unit} | " + " | ".join(fmt_relation(methods[n].get(key)) for n in names) + " |"
+            )
+            out.append(
+                f"| `{key}` squared | {unit}^2 | "
+                + " | ".join(_fmt_squared(methods[n].get(key)) for n in names)
+                + " |"
+            )
     if runm["kidnaps"]:
         out += ["", "## Kidnaps", ""]
         out.append(
@@ -412,7 +638,7 @@ def render_markdown(
         out += [f"### {f.title}", "", f"![{f.title}](figures/{f.name})", "", f.caption, ""]
     out += ["## How the metrics are defined", ""]
     out += [p + "\n" for p in _definitions_text(ev.settings)]
-    for key, unit, text in METRIC_DEFINITIONS:
+    for key, unit, text in METRIC_DEFINITIONS + (RELATION_DEFINITIONS if "relations" in m else ()):
         out.append(f"- `{key}` [{unit}]: {text}")
     out += [
         "",
@@ -431,7 +657,8 @@ def render_markdown(
     out += ["## Configurations", ""]
     for name, loc in locs.items():
         out += [f"Localizer configuration of `{name}`:", "", "```yaml", loc.config_yaml.rstrip(), "```", ""]
-    out += ["Scenario:", "", "```yaml", run.scenario_yaml.rstrip(), "```", ""]
+    if run.scenario_yaml:
+        out += ["Scenario:", "", "```yaml", run.scenario_yaml.rstrip(), "```", ""]
     return "\n".join(out)
 
 
@@ -468,7 +695,7 @@ def render_html(
     methods = m["methods"]
     names = list(ev.series)
     e = html.escape
-    title = f"histloc report: {runm['scenario']}, seed {runm['seed']}"
+    title = f"histloc report: {run_title(runm)}"
     h: list[str] = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -478,8 +705,10 @@ def render_html(
     ]
     s = m["settings"]
     items = [
-        f"run <code>{e(inputs['run'])}</code>, scenario <code>{e(runm['scenario'])}</code> (sha256 "
-        f"<code>{e(runm['scenario_sha256'][:16])}</code>), seed {runm['seed']}",
+        f"run <code>{e(inputs['run'])}</code>, scenario <code>{e(runm['scenario'])}</code>"
+        + (f" (sha256 <code>{e(runm['scenario_sha256'][:16])}</code>)" if runm.get("scenario_sha256") else "")
+        + (f", seed {runm['seed']}" if runm.get("seed") is not None else "")
+        + e(_source_text(runm, code="")),
         f"duration {fmt(runm['duration_s'])} s, {fmt(runm['distance_m'])} m travelled, "
         f"{runm['ground_truth_samples']} ground-truth poses, {len(runm['kidnaps'])} kidnap(s)",
     ]
@@ -488,11 +717,20 @@ def render_html(
             f"estimate <b>{e(name)}</b>: <code>{e(info['file'])}</code> (localized from "
             f"<code>{e(info['source_log'])}</code>)"
         )
-    items.append(
-        "baselines <b>odometry</b> (calibrated odometry) and <b>compass</b> (odometry + compass "
-        "heading), rebuilt from the run's <code>/odom</code> and <code>/compass/heading</code> and started "
-        "at the true start pose"
-    )
+    if "compass" in methods and "source" not in runm:
+        items.append(
+            "baselines <b>odometry</b> (calibrated odometry) and <b>compass</b> (odometry + compass "
+            "heading), rebuilt from the run's <code>/odom</code> and <code>/compass/heading</code> and "
+            "started at the true start pose"
+        )
+    else:
+        items.append(f"baselines: {e(m['baselines'])}")
+    if "relations" in m:
+        r = m["relations"]
+        items.append(
+            f"relations <code>{e(r['file'])}</code>: {r['relations']} pairs ({r['stamps_repaired']} stamps "
+            f"repaired, {r['stamps_unmatched']} matched no scan stamp)"
+        )
     items.append(
         f"settings: converge_threshold_m = {s['converge_threshold_m']:g}, wrong_threshold_m = "
         f"{s['wrong_threshold_m']:g}, rpe_delta_m = {s['rpe_delta_m']:g}; histloc {e(__version__)}"
@@ -507,7 +745,7 @@ def render_html(
     for name in names:
         h.append(
             f"<tr><td><b>{e(name)}</b></td>"
-            + "".join(_td(methods[name].get(k)) for k, _c, _u in cols)
+            + "".join(_td(metric_value(methods[name], k)) for k, _c, _u in cols)
             + "</tr>"
         )
     h.append(
@@ -529,6 +767,24 @@ def render_html(
             + f'<td class="muted">{e(text)}</td></tr>'
         )
     h.append("</table>")
+    if "relations" in m:
+        h.append(
+            "<h2>Relations (Kümmerle et al. 2009)</h2><table><tr><th>metric</th><th>unit</th>"
+            + "".join(f"<th>{e(n)}</th>" for n in names)
+            + "<th>definition</th></tr>"
+        )
+        for key, unit, text in RELATION_DEFINITIONS:
+            h.append(
+                f"<tr><td><code>{e(key)}</code></td><td>{e(unit)}</td>"
+                + "".join(f'<td class="n">{e(fmt_relation(methods[n].get(key)))}</td>' for n in names)
+                + f'<td class="muted">{e(text)}</td></tr>'
+            )
+            h.append(
+                f"<tr><td><code>{e(key)}</code> squared</td><td>{e(unit)}^2</td>"
+                + "".join(f'<td class="n">{e(_fmt_squared(methods[n].get(key)))}</td>' for n in names)
+                + '<td class="muted">mean ± std of the squared errors</td></tr>'
+            )
+        h.append("</table>")
     if runm["kidnaps"]:
         h.append(
             "<h2>Kidnaps</h2><table><tr><th>#</th><th>time [s]</th><th>to (x, y, yaw)</th>"
@@ -561,7 +817,10 @@ def render_html(
     h += [f"<p>{e(p)}</p>" for p in _definitions_text(ev.settings)]
     h.append(
         "<ul>"
-        + "".join(f"<li><code>{e(k)}</code> [{e(u)}]: {e(t)}</li>" for k, u, t in METRIC_DEFINITIONS)
+        + "".join(
+            f"<li><code>{e(k)}</code> [{e(u)}]: {e(t)}</li>"
+            for k, u, t in METRIC_DEFINITIONS + (RELATION_DEFINITIONS if "relations" in m else ())
+        )
         + "</ul>"
     )
     h.append(
@@ -576,7 +835,8 @@ def render_html(
             f"<details><summary>localizer configuration of {e(name)}</summary><pre>"
             f"{e(loc.config_yaml)}</pre></details>"
         )
-    h.append(f"<details><summary>scenario</summary><pre>{e(run.scenario_yaml)}</pre></details>")
+    if run.scenario_yaml:
+        h.append(f"<details><summary>scenario</summary><pre>{e(run.scenario_yaml)}</pre></details>")
     h.append("</body></html>")
     return "\n".join(h) + "\n"
 
@@ -595,27 +855,42 @@ def _tum_files(ev: RunEvaluation) -> dict[str, bytes]:
     return {k: v.encode("utf-8") for k, v in files.items()}
 
 
+def _figure_run(run: RunLog, locs: Mapping[str, LocalizationRecord]) -> SimulationRecord:
+    """The record the figures draw: the run's own map, else the first estimate file's map (the map it was
+    localized against), else the blank grid the loader made."""
+    if run.has_map:
+        return run.record
+    for loc in locs.values():
+        if loc.grid.occupancy.size > 1:
+            return replace(run.record, grid=loc.grid)
+    return run.record
+
+
 def build_report(
-    run: SimulationRecord,
+    run: SimulationRecord | RunLog,
     locs: Mapping[str, LocalizationRecord],
     out_dir: str | Path,
     *,
     run_file: str = "run.mcap",
     loc_files: Mapping[str, str] | None = None,
     settings: EvaluationSettings | None = None,
+    relations: Relations | None = None,
 ) -> ReportResult:
     """Evaluate already-loaded records and write the report directory (atomically, see module docstring).
 
-    ``locs`` maps method names to records; ``run_file`` and ``loc_files`` are the names the report shows.
+    ``locs`` maps method names to records; ``run_file`` and ``loc_files`` are the names the report shows;
+    ``relations`` adds the relations metric.
     """
     from histloc_cli.evaluate.figures import render_figures, safe_name
 
     out = Path(out_dir)
     check_out_dir(out)
+    run_log = run if isinstance(run, RunLog) else RunLog.from_simulation(run, file_name=run_file)
     try:
-        ev = evaluate(run, locs, settings=settings)
+        ev = evaluate(run_log, locs, settings=settings, relations=relations)
     except ValueError as exc:
         raise InputError(f"cannot evaluate: {exc}") from exc
+    figure_run = _figure_run(run_log, locs)
     files_shown = dict(loc_files) if loc_files is not None else {n: n for n in locs}
     inputs = _inputs_block(run_file, files_shown, locs)
     ev.metrics["inputs"] = inputs
@@ -631,7 +906,7 @@ def build_report(
     try:
         (tmp / "figures").mkdir()
         (tmp / "tum").mkdir()
-        figures = render_figures(ev, run, locs, tmp / "figures")
+        figures = render_figures(ev, figure_run, locs, tmp / "figures")
         for name, data in _tum_files(ev).items():
             atomic_write_bytes(tmp / "tum" / name, data)
         atomic_write_bytes(tmp / "metrics.json", metrics_json_bytes(ev.metrics))
@@ -641,14 +916,15 @@ def build_report(
             ground_truth=ev.ground_truth,
             series=ev.series,
             settings=ev.settings,
+            run=ev.run,
         )
         atomic_write_bytes(
             tmp / "report.md",
-            render_markdown(shown, inputs=inputs, figures=figures, run=run, locs=locs).encode("utf-8"),
+            render_markdown(shown, inputs=inputs, figures=figures, run=figure_run, locs=locs).encode("utf-8"),
         )
         atomic_write_bytes(
             tmp / "report.html",
-            render_html(shown, inputs=inputs, figures=figures, run=run, locs=locs).encode("utf-8"),
+            render_html(shown, inputs=inputs, figures=figures, run=figure_run, locs=locs).encode("utf-8"),
         )
         written = tuple(sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()))
         os.chmod(tmp, _dir_mode())  # mkdtemp makes 0700; a report folder is as mkdir would make it
@@ -695,12 +971,19 @@ def write_report(
     converge_threshold_m: float = CONVERGE_THRESHOLD_M,
     wrong_threshold_m: float = WRONG_THRESHOLD_M,
     rpe_delta_m: float = RPE_DELTA_M,
+    truth_topic: str | None = None,
+    odom_topic: str | None = None,
+    compass_topic: str | None = None,
+    relations_path: str | Path | None = None,
 ) -> ReportResult:
-    """Read ``run_path`` (histloc simulate) and ``loc_paths`` (histloc localize), check, write ``out_dir``.
+    """Read ``run_path`` (any ROS 2 MCAP with ground truth) and ``loc_paths`` (estimate logs), check, write
+    ``out_dir``.
 
-    Raises a :class:`~histloc_cli.errors.HistlocError` (exit code 2) for a missing or unreadable file, an
-    empty run, missing topics, or an estimate file made from another scenario or seed; ``out_dir`` is then
-    left as it was.
+    ``truth_topic`` / ``odom_topic`` / ``compass_topic`` override ``/ground_truth/pose``, ``/odom`` and
+    ``/compass/heading``; ``relations_path`` adds the relations metric. Raises a
+    :class:`~histloc_cli.errors.HistlocError` (exit code 2) for a missing or unreadable file, a run without
+    ground truth, missing topics, a bad relations file, or an estimate file made from another run;
+    ``out_dir`` is then left as it was.
     """
     if not loc_paths:
         raise InputError("no estimate file given; expected at least one LOC.mcap written by histloc localize")
@@ -711,20 +994,32 @@ def write_report(
     ):
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"must be a finite number of metres > 0, got {value!r}", field=option)
+    for option, topic in (("--truth-topic", truth_topic), ("--odom-topic", odom_topic),
+                          ("--compass-topic", compass_topic)):
+        if topic is not None and not topic.strip():
+            raise InputError("must be a topic name, got an empty string", field=option)
     settings = EvaluationSettings(
         converge_threshold_m=converge_threshold_m,
         wrong_threshold_m=wrong_threshold_m,
         rpe_delta_m=rpe_delta_m,
     )
+    defaults = RunTopics()
+    topics = RunTopics(
+        truth=truth_topic or defaults.truth,
+        odom=odom_topic or defaults.odom,
+        compass=compass_topic or defaults.compass,
+    )
     rp = Path(run_path)
     lps = [Path(p) for p in loc_paths]
-    names = estimate_names(lps)
     check_out_dir(Path(out_dir))
-    run = _load(rp, "histloc simulation log", _read_simulation)
+    relations = parse_relations(relations_path) if relations_path is not None else None
+    loaded = _load(rp, "run log", lambda p: _read_run(p, topics))
+    run = loaded if isinstance(loaded, RunLog) else RunLog.from_simulation(loaded, file_name=rp.name, path=rp)
     check_run(run, rp)
+    records = [_load(lp, "localization log", _read_localization) for lp in lps]
+    names = estimate_names(lps, [method_of(loc) for loc in records])
     locs: dict[str, LocalizationRecord] = {}
-    for name, lp in zip(names, lps, strict=True):
-        loc = _load(lp, "histloc localization log", _read_localization)
+    for name, lp, loc in zip(names, lps, records, strict=True):
         check_inputs(run, rp, loc, lp)
         locs[name] = loc
     return build_report(
@@ -734,4 +1029,5 @@ def write_report(
         run_file=rp.name,
         loc_files={n: p.name for n, p in zip(names, lps, strict=True)},
         settings=settings,
+        relations=relations,
     )

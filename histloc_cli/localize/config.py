@@ -17,14 +17,23 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from histloc_cli.errors import ConfigError
 from histloc_cli.yamlio import dump_yaml, load_yaml_model, parse_yaml_model
 
-PosFloat = Annotated[float, Field(gt=0)]
-NonNegFloat = Annotated[float, Field(ge=0)]
+# Every setting is a finite number of a sane magnitude, at most MAX_SETTING (a std of 1e300 m overflowed
+# the covariance to inf, issue 11); fields with a tighter physical range say so.
+MAX_SETTING = 1e6
+PosFloat = Annotated[float, Field(gt=0, le=MAX_SETTING)]
+# a duration of log time [s], at most an hour (kept as int64 nanoseconds: 1e300 overflowed, issue 11)
+PeriodS = Annotated[float, Field(gt=0, le=3600)]
+NonNegFloat = Annotated[float, Field(ge=0, le=MAX_SETTING)]
+# a standard deviation that a covariance is built from: its square must stay a positive float64 (1e-300
+# squared is 0, a singular covariance, and every estimate NaN: issue 11)
+Sigma = Annotated[float, Field(ge=1e-6, le=MAX_SETTING)]
 Prob = Annotated[float, Field(ge=0, le=1)]
 OpenProb = Annotated[float, Field(gt=0, lt=1)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+    # allow_inf_nan=False: every float setting must be finite (issue 11)
+    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False, allow_inf_nan=False)
 
 
 class HeadingSource(StrEnum):
@@ -114,7 +123,7 @@ class LocalGridConfig(_Model):
     # (paper_office, 20 seeds: 16 / 24 / 32 / 48 / 64 swept, docs/localizer.md)
     window_readings: Annotated[int, Field(ge=1, le=4096)] = 24
     window_readings_laser: Annotated[int, Field(ge=1, le=100000)] = 720  # laser beams (2 scans of 360)
-    window_max_age_s: PosFloat = 4.0  # readings older than this are dropped from the window
+    window_max_age_s: PeriodS = 4.0  # readings older than this are dropped from the window
     # auto (compass where it passes the innovation gate, the estimate where not) beat both others on the
     # real simulator (docs/localizer.md): within 15 m paper_office 20/20 (estimate 16/20, compass 20/20),
     # magnetic_disturbance 20/20 (16/20, 0/20), kidnapping 20/20 (18/20, 20/20), recovered 20/20.
@@ -157,6 +166,11 @@ class MatchConfig(_Model):
     # Integer weights of the O, E, U terms of eq. 1 (the paper: 1, 1, 1). Switchable change: U counted
     # with 0, because the unknown cells outnumber the rest and flatten the score over shifts (measured).
     channel_weights: tuple[int, int, int] = (1, 1, 0)
+    # The same for a laser log. Measured on the Intel log with the true heading (bench/sweep_recorded.py):
+    # the node nearest the truth scored best of all nodes farther than 2 m in 38 % of the updates with
+    # (1, 1, 0), 59 % with (1, 0, 0), 56 % with (4, 1, 0), 2 % with (1, 1, 1): a laser's free cells, dense
+    # out to the grid's edge, agree with the visibility model less well than its end points do.
+    channel_weights_laser: tuple[int, int, int] = (1, 0, 0)
     # L = (M_x* M_y*)^exponent: exponent 1 is eq. 2 as written
     likelihood_exponent: PosFloat = 8.0
     subcell: bool = True  # parabolic interpolation of the best shift (sub-cell offset)
@@ -185,12 +199,12 @@ class ImmConfig(_Model):
         min_length=2,
     )
     p_stay: OpenProb = 0.95  # Markov chain: probability of staying in the same model per update
-    measurement_sigma_m: PosFloat = 0.08  # smallest std of the position a histogram match gives
+    measurement_sigma_m: Sigma = 0.08  # smallest std of the position a histogram match gives
     # per axis, the std is widened to the Laplace approximation of the likelihood around the best shift
     # (flat score curve = ambiguous along that axis, e.g. along a corridor); capped here
     laplace_noise: bool = True
-    measurement_sigma_max_m: PosFloat = 1.0
-    initial_sigma_m: PosFloat = 0.3  # std of a new hypothesis drawn from a node match
+    measurement_sigma_max_m: Sigma = 1.0
+    initial_sigma_m: Sigma = 0.3  # std of a new hypothesis drawn from a node match
 
 
 class HypothesesConfig(_Model):
@@ -236,6 +250,23 @@ class GatingConfig(_Model):
     feasible_mean_updates: Annotated[int, Field(ge=1)] = 20  # running-mean length [updates]
     fail_updates: Annotated[int, Field(ge=1)] = 8  # ... this many updates in a row -> global search again
     redraw_attempts: Annotated[int, Field(ge=0, le=100)] = 3  # soft-gating redraws per update
+    # Leaving the track needs evidence that the robot is elsewhere: when the gate has failed fail_updates
+    # times, a global step is run, and the track is kept (a false alarm; the monitor restarts) while the
+    # tracked position's eq. 2 log-likelihood is at least the best node's farther than
+    # hypotheses.challenger_distance_m plus this margin [nats]. None = the paper's rule (leave at once).
+    exit_challenger_margin_nats: float | None = 0.0
+    # While tracking, every challenge_every updates the tracked position's eq. 2 log-likelihood is compared
+    # with the best node of a global step farther than hypotheses.challenger_distance_m; the margins are
+    # smoothed (exponential, weight challenge_alpha for the newest). Below challenge_unsure_nats the level
+    # is WARN (the localizer does not claim to be sure); below challenge_exit_nats challenge_exit_checks
+    # times in a row the track is left. Measured on the Intel log with the true heading
+    # (bench/sweep_recorded.py): smoothed margin at the true pose median -0.3, 5th percentile -7.3 nats;
+    # 1 m off median -5.5, 2 m off -11.0 (95th percentile -6.2). 0 = off.
+    challenge_every: Annotated[int, Field(ge=0)] = 2
+    challenge_alpha: OpenProb = 0.3
+    challenge_unsure_nats: float = -6.0
+    challenge_exit_nats: float = -10.0
+    challenge_exit_checks: Annotated[int, Field(ge=1)] = 3
 
 
 class OrientationConfig(_Model):
@@ -243,7 +274,10 @@ class OrientationConfig(_Model):
 
     method: OrientationMethod = OrientationMethod.ovt
     reference: PolarReference = PolarReference.map
-    sectors: Annotated[int, Field(ge=36, le=3600)] = 360  # alpha = 360 / sectors degrees (paper: 1 deg)
+    # alpha = 360 / sectors degrees (paper: 1 deg). Only 360 for now: the log's polar-histogram topic carries
+    # 360 sectors, and any other count failed when the estimates were written (issue 11, found by the fuzz
+    # suite); widen this again together with the writer.
+    sectors: Annotated[int, Field(ge=360, le=360)] = 360
     mean_threshold: bool = True  # §3.2: remove vectors shorter than the per-scan mean
     max_shift_deg: Annotated[float, Field(gt=0, le=180)] = 10.0  # circular shifts searched around 0
     tie_tolerance: NonNegFloat = 1e-9  # chi^2 values within this (relative) count as equal minima
@@ -266,13 +300,60 @@ class OrientationConfig(_Model):
     # orientation uncertainty (for the output covariance): odometry drift and the spread of Theta_M
     sigma_per_rad: NonNegFloat = 0.03  # std of the heading increment per radian turned
     sigma_per_m: NonNegFloat = 0.005  # std [rad] per metre travelled
-    theta_m_sigma_deg: PosFloat = 2.0  # std of one Theta_M
+    theta_m_sigma_deg: Sigma = 2.0  # std of one Theta_M
+
+
+class StructureMode(StrEnum):
+    """When the heading comes from the building's structure (:mod:`histloc_cli.localize.structure`)."""
+
+    auto = "auto"  # when the log has no compass topic (or it carries no message)
+    on = "on"  # always, instead of the compass
+    off = "off"  # never: without a compass the heading starts from the odometry yaw (the paper's setting)
+
+
+class StructureConfig(_Model):
+    """Heading without a compass: wall directions of the recent readings against the map's (angle
+    histograms), and heading hypotheses for what the map's symmetry leaves open (docs/localizer.md,
+    "Heading without a compass")."""
+
+    mode: StructureMode = StructureMode.auto
+    # echo end points of the last window_s seconds (at most max_points, evenly thinned) within max_range_m of
+    # the sensor; point pairs pair_min_m..pair_max_m apart give the directions
+    window_s: PosFloat = 2.0
+    max_points: Annotated[int, Field(ge=10, le=5000)] = 800
+    max_range_m: PosFloat = 8.0
+    pair_min_m: PosFloat = 0.3
+    pair_max_m: PosFloat = 1.5
+    smooth_deg: NonNegFloat = 1.0  # Gaussian smoothing of both angle histograms
+    min_pairs: Annotated[int, Field(ge=1)] = 100  # fewer pairs: no structural reading this update
+    # correlation peaks kept as candidate rotations (relative to the strongest); each gives two headings
+    peak_ratio: Annotated[float, Field(gt=0, le=1)] = 0.5
+    max_peaks: Annotated[int, Field(ge=1, le=8)] = 4
+    # the structural heading nearest theta_bar is used (like a compass) only within this gate [deg]
+    gate_deg: PosFloat = 8.0
+    # the accepted structural heading is the measurement of eq. 8 with this K (theta = reading +
+    # K (theta_bar - reading)), in every mode; the OVT then refines it while tracking
+    k: OpenProb = 0.7
+    # heading hypotheses: one per candidate heading while searching globally; their probabilities are
+    # floored at this (a heading the structure offers is never dropped while the search goes on)
+    branch_min_probability: OpenProb = 1e-3
+    # The heading hypotheses are weighed by the end points of the window's echoes placed along each one's
+    # heading at its hypotheses (likelihood field, Probabilistic Robotics Table 6.3: z_hit exp(-d^2 / 2
+    # sigma^2) + z_rand / z_max, d the distance to the nearest occupied map cell), not by eq. 2: the x/y
+    # histograms of a rotated grid are smeared, not worse, so eq. 2 hardly tells headings apart (measured:
+    # on paper_office without a compass a 33 deg-off heading outweighed the true one for 100 s). Up to
+    # evidence_beams end points per update; their mean log-likelihood counts evidence_weight times (the
+    # windows of consecutive updates overlap, so the beams are not independent).
+    evidence_beams: Annotated[int, Field(ge=1, le=1000)] = 60
+    evidence_weight: PosFloat = 10.0
+    evidence_sigma_m: PosFloat = 0.2
+    evidence_z_hit: OpenProb = 0.9
 
 
 class OutputConfig(_Model):
-    belief_period_s: PosFloat = 1.0
+    belief_period_s: PeriodS = 1.0
     unsure_sigma_m: PosFloat = 0.5  # level WARN while the position std (largest axis) exceeds this
-    snapshot_period_s: PosFloat = 5.0  # local grid and polar histogram snapshots (Fig. 1, 3)
+    snapshot_period_s: PeriodS = 5.0  # local grid and polar histogram snapshots (Fig. 1, 3)
 
 
 class LocalizerConfig(_Model):
@@ -282,7 +363,9 @@ class LocalizerConfig(_Model):
     sensor: SensorConfig = Field(default_factory=SensorConfig)
     # one localization update per this period of log time (0.32 s = half a ring cycle of 16 sonars x 40 ms;
     # 0.64 s converged within 15 m in 18 of 20 paper_office seeds, 0.32 s in 20 of 20: docs/localizer.md)
-    update_period_s: PosFloat = 0.32
+    # at least 1 ms (far above any sensor's rate); the memory the updates of a log need is capped as well
+    # (histloc_cli.localize.inputs.check_update_memory, from the log's time span)
+    update_period_s: Annotated[float, Field(ge=0.001, le=3600)] = 0.32
     # an update with fewer readings in its window only predicts (mode "no_data", level WARN)
     min_readings_per_update: Annotated[int, Field(ge=1)] = 6
     local_grid: LocalGridConfig = Field(default_factory=LocalGridConfig)
@@ -292,6 +375,7 @@ class LocalizerConfig(_Model):
     hypotheses: HypothesesConfig = Field(default_factory=HypothesesConfig)
     gating: GatingConfig = Field(default_factory=GatingConfig)
     orientation: OrientationConfig = Field(default_factory=OrientationConfig)
+    structure: StructureConfig = Field(default_factory=StructureConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
     seed: Annotated[int, Field(ge=0)] = 0  # the only randomness: tie-free draws of new hypotheses
 
@@ -308,8 +392,10 @@ class LocalizerConfig(_Model):
             raise ValueError(
                 "gating.max_gate_cells plus half the node spacing in cells must be <= hybrid_map.pad_cells"
             )
-        if any(w < 0 or w > 100 for w in self.match.channel_weights) or not any(self.match.channel_weights):
-            raise ValueError("match.channel_weights must be integers in 0..100, not all 0")
+        for name, ws in (("channel_weights", self.match.channel_weights),
+                         ("channel_weights_laser", self.match.channel_weights_laser)):  # fmt: skip
+            if any(w < 0 or w > 100 for w in ws) or not any(ws):
+                raise ValueError(f"match.{name} must be integers in 0..100, not all 0")
         if self.gating.min_gate_cells > self.gating.max_gate_cells:
             raise ValueError("gating.min_gate_cells must be <= gating.max_gate_cells")
         return self

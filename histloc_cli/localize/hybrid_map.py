@@ -23,6 +23,8 @@ import io
 import json
 import math
 import os
+import sys
+import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -431,6 +433,68 @@ def build_hybrid_map_from_params(
     return hmap
 
 
+#: Nodes per call of the (parallel) node-histogram kernel while building: small enough for a progress
+#: line that moves about every second on the paper's map, large enough that both cores stay busy.
+BUILD_CHUNK_NODES = 512
+
+
+def _all_node_histograms(
+    occ: np.ndarray, node_cell: np.ndarray, params: HybridMapParams, hx: np.ndarray, hy: np.ndarray
+) -> None:
+    """Fill ``hx``, ``hy`` ``int16 (L, 3, N)`` for every node, :data:`BUILD_CHUNK_NODES` nodes per kernel
+    call. Each node's histograms depend on that node only, so the chunks give the same numbers as one
+    call; every chunk is a fresh C-contiguous array (one kernel signature). On a terminal under the
+    ``histloc`` command a status line says what is being built and how far it is."""
+    n_nodes = int(node_cell.shape[0])
+    if n_nodes == 0:
+        return
+    length = hx.shape[0]
+    report = _BuildProgress(n_nodes)
+    for a in range(0, n_nodes, BUILD_CHUNK_NODES):
+        b = min(n_nodes, a + BUILD_CHUNK_NODES)
+        cx = np.zeros((length, 3, b - a), dtype=np.int16)
+        cy = np.zeros((length, 3, b - a), dtype=np.int16)
+        _node_histograms(
+            occ,
+            np.ascontiguousarray(node_cell[a:b]),
+            params.size_cells,
+            params.pad_cells,
+            params.visibility_rays,
+            params.range_max_m / params.resolution_m,
+            cx,
+            cy,
+        )
+        hx[:, :, a:b] = cx
+        hy[:, :, a:b] = cy
+        report(b)
+    report.done()
+
+
+class _BuildProgress:
+    """``histloc: building the hybrid map (cached afterwards): k/N nodes, T s`` on stderr, only on a
+    terminal under the ``histloc`` command (``HISTLOC_COMPILE_NOTICE=1``, set by its entry point), not
+    in CI."""
+
+    def __init__(self, n_nodes: int) -> None:
+        ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+        self._on = os.environ.get("HISTLOC_COMPILE_NOTICE") == "1" and not ci and sys.stderr.isatty()
+        self._n = n_nodes
+        self._t0 = time.monotonic()
+        # short enough for an 80-column terminal, so the carriage return rewrites one line
+        self._what = "histloc: building the hybrid map (cached afterwards)"
+
+    def __call__(self, done: int) -> None:
+        if self._on:
+            elapsed_s = time.monotonic() - self._t0
+            sys.stderr.write(f"\r\x1b[K{self._what}: {done}/{self._n} nodes, {elapsed_s:.0f} s")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self._on:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
 def _build(grid: GridMap, params: HybridMapParams, key: str) -> HybridMap:
     occ, ox, oy = resample_occupancy(grid, params.resolution_m)
     res = params.resolution_m
@@ -449,17 +513,7 @@ def _build(grid: GridMap, params: HybridMapParams, key: str) -> HybridMap:
     length = params.size_cells + 2 * params.pad_cells
     hx = np.zeros((length, 3, node_cell.shape[0]), dtype=np.int16)
     hy = np.zeros((length, 3, node_cell.shape[0]), dtype=np.int16)
-    if node_cell.shape[0]:
-        _node_histograms(
-            np.ascontiguousarray(occ),
-            node_cell,
-            params.size_cells,
-            params.pad_cells,
-            params.visibility_rays,
-            params.range_max_m / res,
-            hx,
-            hy,
-        )
+    _all_node_histograms(np.ascontiguousarray(occ), node_cell, params, hx, hy)
     lattice_origin = (
         ox + float(cols[0]) * res if cols.size else ox,
         oy + float(rows[0]) * res if rows.size else oy,
@@ -484,16 +538,51 @@ def _build(grid: GridMap, params: HybridMapParams, key: str) -> HybridMap:
 _ARRAYS = ("occupancy", "node_xy_m", "node_cell", "lattice_index", "hx", "hy")
 
 
+def _content_checksum(arrays: dict[str, np.ndarray], meta: dict[str, object]) -> str:
+    """sha256 (hex) over every array's dtype, shape and bytes and the metadata (without the checksum):
+    an edited or damaged cache entry no longer matches it and is rebuilt (issue 11: zeroed histograms in
+    a cache file were trusted and gave an 8 m error)."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        arr = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{arr.dtype.str}:{arr.shape};".encode())
+        h.update(arr.tobytes())
+    h.update(json.dumps({k: v for k, v in meta.items() if k != "checksum"}, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _consistent(arrays: dict[str, np.ndarray], params: HybridMapParams) -> bool:
+    """Shapes, dtypes and index ranges the compiled kernels rely on (they do not bounds-check): a cache
+    file that passes its checksum but was written wrong must still not crash ``localize``."""
+    occ, xy, cell = arrays["occupancy"], arrays["node_xy_m"], arrays["node_cell"]
+    lat, hx, hy = arrays["lattice_index"], arrays["hx"], arrays["hy"]
+    n = xy.shape[0] if xy.ndim == 2 else -1
+    length = params.size_cells + 2 * params.pad_cells
+    if not (
+        occ.dtype == np.int8 and occ.ndim == 2 and xy.dtype == np.float64 and xy.shape == (n, 2)
+        and cell.dtype == np.int64 and cell.shape == (n, 2) and lat.dtype == np.int32 and lat.ndim == 2
+        and hx.dtype == np.int16 and hx.shape == (length, 3, n)
+        and hy.dtype == np.int16 and hy.shape == hx.shape
+    ):
+        return False
+    if lat.size and (int(lat.min()) < -1 or int(lat.max()) >= n):
+        return False
+    if n and (int(cell.min()) < 0 or int(cell[:, 0].max()) >= occ.shape[0]
+              or int(cell[:, 1].max()) >= occ.shape[1]):
+        return False
+    return bool(np.isfinite(xy).all()) and bool((hx >= 0).all() and (hy >= 0).all())
+
+
 def _save(hmap: HybridMap, path: Path) -> None:
     buf = io.BytesIO()
-    meta = json.dumps(
-        {
-            "params": hmap.params.__dict__,
-            "origin": [hmap.origin_x_m, hmap.origin_y_m],
-            "lattice_origin": list(hmap.lattice_origin_m),
-            "key": hmap.key,
-        }
-    )
+    meta_dict: dict[str, object] = {
+        "params": hmap.params.__dict__,
+        "origin": [hmap.origin_x_m, hmap.origin_y_m],
+        "lattice_origin": list(hmap.lattice_origin_m),
+        "key": hmap.key,
+    }
+    meta_dict["checksum"] = _content_checksum({name: getattr(hmap, name) for name in _ARRAYS}, meta_dict)
+    meta = json.dumps(meta_dict)
     # fixed member order and timestamps: same map + parameters = same bytes
     zc = zstandard.ZstdCompressor(level=3)
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -515,9 +604,11 @@ def _load(path: Path, params: HybridMapParams, key: str) -> HybridMap | None:
                 name: np.load(io.BytesIO(zd.decompress(zf.read(f"{name}.npy.zst"))), allow_pickle=False)
                 for name in _ARRAYS
             }
-        if meta.get("key") != key:
-            return None
+        if meta.get("key") != key or meta.get("checksum") != _content_checksum(arrays, meta):
+            return None  # another build, or an edited / damaged entry: rebuilt (and rewritten)
         stored = HybridMapParams(**meta["params"])
+        if not _consistent(arrays, stored):
+            return None
         return HybridMap(
             params=stored,
             occupancy=arrays["occupancy"],

@@ -12,6 +12,7 @@ import numpy as np
 
 from histloc_cli.jit import njit
 from histloc_cli.localize.imm import ImmState
+from histloc_cli.localize.order_stat import kth_smallest
 
 
 class HypothesisSet:
@@ -176,7 +177,7 @@ def _select_candidates(
         if alive[m]:
             finite[j] = score[m]
             j += 1
-    thr = np.partition(finite, n_finite - top)[n_finite - top]  # the top-th largest finite score
+    thr = kth_smallest(finite, n_finite - top)  # the top-th largest finite score (= np.partition's)
     best_idx = np.flatnonzero(alive & (score >= thr))
     k = _nms_scan(xy, score, best_idx, alive, sep2, count, 0, out)
     if k == count:

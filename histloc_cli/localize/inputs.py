@@ -9,6 +9,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +21,7 @@ from histloc_cli.errors import LogFormatError, MapError
 from histloc_cli.localize.config import LocalizerConfig
 from histloc_cli.log import topics as T
 from histloc_cli.log.records import SimulationRecord, sonar_frame
-from histloc_cli.maps import GridMap, load_map
+from histloc_cli.maps import GridMap, check_map_size, check_resolution, load_map
 
 
 @dataclass
@@ -154,6 +156,25 @@ def _check_topic_types(
             )
 
 
+@contextmanager
+def _relayed_warnings() -> Iterator[None]:
+    """Record the warnings raised inside, then re-emit each distinct text once (keeping its category),
+    whether the block ends normally or by an exception."""
+    import warnings
+
+    seen: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield
+            finally:
+                seen = list({str(w.message): w for w in caught}.values())
+    finally:
+        for w in seen:
+            warnings.warn(w.message, stacklevel=3)
+
+
 def read_inputs(
     run_path: str | Path, config: LocalizerConfig, *, map_path: str | Path | None = None
 ) -> LocalizerInputs:
@@ -165,17 +186,15 @@ def read_inputs(
     must carry its type (else one :class:`LogFormatError` naming file, topic and setting); LaserScan beams
     that are NaN or below ``range_min`` are dropped (REP 117).
     """
-    import warnings
-
     from histloc_cli.log.reader import LogReader
 
     path = Path(run_path)
     if not path.is_file():
         raise LogFormatError("log file not found", file=path)
     tc = config.topics
-    # the reader warns (LogRecoveryWarning) each time it meets a truncated file; pass each text on once
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    # the reader warns (LogRecoveryWarning) each time it meets a truncated file: passed on once, also when
+    # reading then fails (the truncation explains e.g. a topic that only the cut-off part held)
+    with _relayed_warnings():
         reader = LogReader(path)
         available = reader.topics()
         _check_topic_types(path, available, config, map_from_log=map_path is None)
@@ -286,13 +305,7 @@ def read_inputs(
         if tc.compass in available:
             cc = columns[tc.compass]
             comp_t, comp_h = cc["t_ns"].astype(np.int64), cc["data"].astype(np.float64)
-    for w in {str(w.message): w for w in caught}.values():
-        warnings.warn(w.message, stacklevel=2)  # the instance keeps its category (LogRecoveryWarning)
 
-    if odom_cols["t_ns"].size < 2:
-        raise LogFormatError(
-            f"fewer than two odometry messages on {tc.odom!r}", file=path, field="topics.odom"
-        )
     if not parts_t or sum(p.size for p in parts_t) == 0:
         have = ", ".join(f"{k} ({v})" for k, v in sorted(available.items())) or "none"
         raise LogFormatError(
@@ -301,26 +314,194 @@ def read_inputs(
             file=path,
             field="topics.sonar",
         )
-    t_arr = np.concatenate(parts_t)
-    order = np.argsort(t_arr, kind="stable")
-    o_t = odom_cols["stamp_ns"].astype(np.int64)
-    o_order = np.argsort(o_t, kind="stable")
     odom_pose = np.column_stack([odom_cols["x"], odom_cols["y"], odom_cols["yaw"]]).astype(np.float64)
-    c_order = np.argsort(comp_t, kind="stable")
-    return LocalizerInputs(
-        reading_t_ns=t_arr[order],
-        reading_mount=np.concatenate(parts_mount)[order],
-        reading_range_m=np.concatenate(parts_rng)[order],
-        reading_half_angle_rad=np.concatenate(parts_half)[order],
-        reading_range_max_m=np.concatenate(parts_max)[order],
-        reading_is_laser=np.concatenate(parts_laser)[order],
-        odom_t_ns=o_t[o_order],
-        odom_pose=odom_pose[o_order],
-        compass_t_ns=comp_t[c_order],
-        compass_heading_rad=comp_h[c_order],
+    odom_quat = np.column_stack([odom_cols[k] for k in ("qx", "qy", "qz", "qw")]).astype(np.float64)
+    raw = LocalizerInputs(
+        reading_t_ns=np.concatenate(parts_t),
+        reading_mount=np.concatenate(parts_mount),
+        reading_range_m=np.concatenate(parts_rng),
+        reading_half_angle_rad=np.concatenate(parts_half),
+        reading_range_max_m=np.concatenate(parts_max),
+        reading_is_laser=np.concatenate(parts_laser),
+        odom_t_ns=odom_cols["stamp_ns"].astype(np.int64),
+        odom_pose=odom_pose,
+        compass_t_ns=comp_t,
+        compass_heading_rad=comp_h,
         grid=grid,
         source_log=path.name,
         source_metadata={str(k): str(v) for k, v in metadata.items()},
+    )
+    return clean_inputs(raw, config, file=path, odom_quaternion=odom_quat,
+                        topics=(tc.sonar if tc.sonar in available else tc.laser, tc.odom, tc.compass))
+
+
+#: Largest |x|, |y| of an odometry pose or a sensor mount accepted from a log [m].
+MAX_COORDINATE_M = 1e7
+#: A quaternion whose norm is below this is no rotation (a zero quaternion, issue 11) [-].
+MIN_QUATERNION_NORM = 1e-6
+#: Cap on the memory the localization updates of one log may need (estimate of
+#: :func:`update_memory_bytes`) [bytes].
+UPDATE_MEMORY_CAP_BYTES = 4 * 2**30
+#: Estimated bytes per localization update: the pose, covariance and diagnostics arrays, and the encoded
+#: /localization/pose and /diagnostics messages (about 1 KiB), plus per live hypothesis its pose and
+#: probability in memory and in /localization/hypotheses (about 64 bytes).
+BYTES_PER_UPDATE = 1024
+BYTES_PER_HYPOTHESIS = 64
+
+
+def update_memory_bytes(span_ns: int, config: LocalizerConfig) -> tuple[int, float]:
+    """(number of updates, estimated memory [bytes]) of localizing ``span_ns`` of log time with
+    ``config`` (one update per ``update_period_s``)."""
+    n_upd = max(0, int(span_ns // max(1, int(round(config.update_period_s * 1e9)))))
+    per = BYTES_PER_UPDATE + BYTES_PER_HYPOTHESIS * config.hypotheses.max_hypotheses
+    return n_upd, float(n_upd) * per
+
+
+def _sorted_by_time(t_ns: np.ndarray) -> tuple[np.ndarray, int]:
+    """Stable order by time and the number of messages stamped earlier than the one before them."""
+    back = int(np.count_nonzero(t_ns[1:] < t_ns[:-1])) if t_ns.size > 1 else 0
+    return np.argsort(t_ns, kind="stable"), back
+
+
+def clean_inputs(
+    raw: LocalizerInputs,
+    config: LocalizerConfig,
+    *,
+    file: str | Path,
+    odom_quaternion: np.ndarray | None = None,
+    topics: tuple[str, str, str] = ("/sonar/range", "/odom", "/compass/heading"),
+) -> LocalizerInputs:
+    """Check every number of a log where it enters the localizer (issue 11), sort by stamp, and refuse
+    what cannot give an estimate.
+
+    Skipped, with their count in ONE ``warning:`` (a :class:`UserWarning`): range readings whose range is
+    NaN, zero or negative (REP 117: +inf is "no echo" and kept, a finite range beyond ``max_range`` reads as
+    no echo), whose sensor pose is not finite, or stamped before 0; odometry messages whose position or
+    quaternion is not finite, whose quaternion is zero (norm < :data:`MIN_QUATERNION_NORM`), or whose
+    position lies beyond :data:`MAX_COORDINATE_M`; compass readings that are not finite. Messages whose
+    stamps run backwards are sorted (counted in the same line). A non-finite cone angle or maximum range
+    falls back to the sensor config. Refused with one :class:`LogFormatError`: fewer than two usable
+    odometry messages, odometry stamps spanning less than one ``update_period_s`` (e.g. all stamps 0), no
+    reading with an echo within range inside the odometry's time span, a map without a free cell, and a
+    log whose updates would need more than :data:`UPDATE_MEMORY_CAP_BYTES`. So the localizer never sees
+    a NaN (which made every later estimate NaN).
+    """
+    import warnings
+
+    range_topic, odom_topic, compass_topic = topics
+    notes: list[str] = []
+
+    # ---- odometry
+    o_t = np.asarray(raw.odom_t_ns, dtype=np.int64)
+    pose = np.asarray(raw.odom_pose, dtype=np.float64).reshape(-1, 3)
+    ok = np.isfinite(pose).all(axis=1) & (np.abs(pose[:, :2]) <= MAX_COORDINATE_M).all(axis=1) & (o_t >= 0)
+    if odom_quaternion is not None:
+        q = np.asarray(odom_quaternion, dtype=np.float64).reshape(-1, 4)
+        with np.errstate(over="ignore", invalid="ignore"):
+            norm = np.sqrt(np.sum(q * q, axis=1))
+        ok &= np.isfinite(q).all(axis=1) & (norm >= MIN_QUATERNION_NORM)
+    if not ok.all():
+        notes.append(f"{int(np.count_nonzero(~ok))} of {ok.size} odometry messages on {odom_topic!r} "
+                     "(non-finite or too large position, non-finite or zero quaternion, or negative stamp)")
+    o_t, pose = o_t[ok], pose[ok]
+    if o_t.size < 2:
+        raise LogFormatError(
+            f"fewer than two usable odometry messages on {odom_topic!r} ({ok.size} in the log)",
+            file=file, field="topics.odom",
+        )
+    order, back = _sorted_by_time(o_t)
+    if back:
+        notes.append(f"sorted {odom_topic!r}: {back} odometry stamps ran backwards")
+    o_t, pose = o_t[order], pose[order]
+    span_ns = int(o_t[-1] - o_t[0])
+    period_ns = int(round(config.update_period_s * 1e9))
+    if span_ns < period_ns:
+        raise LogFormatError(
+            f"the odometry stamps on {odom_topic!r} span {span_ns * 1e-9:g} s, less than one update_period_s "
+            f"({config.update_period_s:g} s): no update to compute (are all stamps equal, e.g. 0?)",
+            file=file, field="topics.odom",
+        )
+    n_upd, need = update_memory_bytes(span_ns, config)
+    if need > UPDATE_MEMORY_CAP_BYTES:
+        raise LogFormatError(
+            f"{n_upd:,} updates (update_period_s {config.update_period_s:g} s over {span_ns * 1e-9:g} s of "
+            f"odometry) need an estimated {need / 2**30:.3g} GiB, more than the cap of "
+            f"{UPDATE_MEMORY_CAP_BYTES / 2**30:g} GiB; raise update_period_s",
+            file=file, field="update_period_s",
+        )
+
+    # ---- range readings
+    r_t = np.asarray(raw.reading_t_ns, dtype=np.int64)
+    rng = np.asarray(raw.reading_range_m, dtype=np.float64)
+    mount = np.asarray(raw.reading_mount, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore"):
+        keep = ~np.isnan(rng) & (rng > 0) & np.isfinite(mount).all(axis=1) & (r_t >= 0)
+        keep &= (np.abs(mount[:, :2]) <= MAX_COORDINATE_M).all(axis=1)
+    if not keep.all():
+        notes.append(f"{int(np.count_nonzero(~keep))} of {keep.size} range readings on {range_topic!r} "
+                     "(NaN, zero or negative range, non-finite sensor pose, or negative stamp)")
+    half = np.asarray(raw.reading_half_angle_rad, dtype=np.float64)[keep]
+    rmax = np.asarray(raw.reading_range_max_m, dtype=np.float64)[keep]
+    is_laser = np.asarray(raw.reading_is_laser, dtype=bool)[keep]
+    sonar_half = 0.5 * math.radians(config.sensor.sonar_beam_width_deg)
+    laser_half = 0.5 * math.radians(config.sensor.laser_beam_width_deg)
+    with np.errstate(invalid="ignore"):
+        bad_half = ~(np.isfinite(half) & (half > 0) & (half < 0.5 * math.pi))
+        bad_max = ~(np.isfinite(rmax) & (rmax > 0) & (rmax <= 1e3))
+    half = np.where(bad_half, np.where(is_laser, laser_half, sonar_half), half)
+    rmax = np.where(bad_max, config.sensor.sonar_range_max_m, rmax)
+    r_t, rng, mount = r_t[keep], rng[keep], mount[keep]
+    order, back = _sorted_by_time(r_t)
+    if back:
+        notes.append(f"sorted {range_topic!r}: {back} reading stamps ran backwards")
+    r_t, rng, mount, half, rmax, is_laser = (a[order] for a in (r_t, rng, mount, half, rmax, is_laser))
+    with np.errstate(invalid="ignore"):
+        echo = np.isfinite(rng) & (rng < rmax * 0.999) & (r_t >= o_t[0]) & (r_t <= o_t[-1])
+    if not echo.any():
+        raise LogFormatError(
+            f"no usable range reading on {range_topic!r}: none of the {raw.reading_t_ns.size} readings has "
+            "a finite range within its maximum range inside the odometry's time span",
+            file=file, field="topics.sonar",
+        )
+
+    # ---- compass
+    c_t = np.asarray(raw.compass_t_ns, dtype=np.int64)
+    c_h = np.asarray(raw.compass_heading_rad, dtype=np.float64)
+    c_ok = np.isfinite(c_h) & (c_t >= 0)
+    if not c_ok.all():
+        notes.append(f"{int(np.count_nonzero(~c_ok))} of {c_ok.size} compass readings on {compass_topic!r} "
+                     "(non-finite heading or negative stamp)")
+    c_t, c_h = c_t[c_ok], c_h[c_ok]
+    order, back = _sorted_by_time(c_t)
+    if back:
+        notes.append(f"sorted {compass_topic!r}: {back} compass stamps ran backwards")
+    c_t, c_h = c_t[order], c_h[order]
+
+    if not (raw.grid.occupancy == 0).any():
+        raise MapError("the map has no free cell: nothing to localize in", file=file, field="map")
+    if notes:
+        skipped = [n for n in notes if not n.startswith("sorted ")]
+        sorted_ = [n for n in notes if n.startswith("sorted ")]
+        text = f"{file}: "
+        if skipped:
+            text += "skipped " + "; ".join(skipped)
+        if sorted_:
+            text += ("; " if skipped else "") + "; ".join(sorted_)
+        warnings.warn(text, UserWarning, stacklevel=3)
+    return LocalizerInputs(
+        reading_t_ns=r_t,
+        reading_mount=mount,
+        reading_range_m=rng,
+        reading_half_angle_rad=half,
+        reading_range_max_m=rmax,
+        reading_is_laser=is_laser,
+        odom_t_ns=o_t,
+        odom_pose=pose,
+        compass_t_ns=c_t,
+        compass_heading_rad=c_h,
+        grid=raw.grid,
+        source_log=raw.source_log,
+        source_metadata=raw.source_metadata,
     )
 
 
@@ -340,6 +521,7 @@ def _load_grid(
             info = _get(msg, "info")
             width = int(_get(info, "width"))
             height = int(_get(info, "height"))
+            check_map_size(width, height, file=path, field=map_topic)
             data = np.asarray(_get(msg, "data"), dtype=np.int8)
             if data.size != width * height:
                 raise LogFormatError(
@@ -352,12 +534,19 @@ def _load_grid(
             occ[(occ != 100) & (occ != 0) & (occ > 50)] = 100
             occ[(occ != 100) & (occ != 0) & (occ >= 0)] = 0
             occ[occ < 0] = -1
-            res = float(_get(info, "resolution"))
+            res = check_resolution(_get(info, "resolution"), file=path, field=f"{map_topic}: info.resolution")
             try:
                 res = float(metadata["map_resolution_m"])  # exact value; the message carries float32
             except (KeyError, ValueError):
                 res = float(np.format_float_positional(np.float32(res), unique=True, trim="-"))
-            return GridMap(occ, res, float(_get(origin, "x")), float(_get(origin, "y")), name=path.stem)
+            res = check_resolution(res, file=path, field="metadata map_resolution_m")
+            ox, oy = float(_get(origin, "x")), float(_get(origin, "y"))
+            if not (math.isfinite(ox) and math.isfinite(oy) and max(abs(ox), abs(oy)) <= MAX_COORDINATE_M):
+                raise MapError(
+                    f"map origin must be finite, within +-{MAX_COORDINATE_M:g} m, got ({ox}, {oy})",
+                    file=path, field=f"{map_topic}: info.origin",
+                )
+            return GridMap(occ, res, ox, oy, name=path.stem)
     raise MapError(
         f"the log has no {map_topic!r} topic (nav_msgs/OccupancyGrid) and no map was given; "
         "pass --map MAP.yaml",

@@ -17,6 +17,7 @@ Each update k:
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -25,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from histloc_cli.localize import imm
+from histloc_cli.localize import imm, structure
 from histloc_cli.localize.config import (
     HeadingSource,
     LocalizerConfig,
     OrientationMethod,
     PolarReference,
+    StructureMode,
     TrackingReference,
 )
 from histloc_cli.localize.gating import FeasibilityMonitor, gate_half_cells, inside_gate
@@ -38,6 +40,7 @@ from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
 from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
+from histloc_cli.localize.mcl.sensor import COMBINE_PRODUCT, build_likelihood_field, likelihood_field_loglik
 from histloc_cli.localize.ovt import OvtTables, orientation_update, ovt_polar_histogram, wrap_angle
 from histloc_cli.localize.step_kernels import (
     TRACK_OK,
@@ -169,13 +172,33 @@ class _Localizer:
         self._match_args = (self.pad, self.res, g.gate_chi2, g.min_gate_cells, g.max_gate_cells,
                             cfg.match.subcell, self.kappa, ic.measurement_sigma_m,
                             ic.measurement_sigma_max_m)  # fmt: skip
-        self.hyps = HypothesisSet(self.n_models)
-        self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
         self.fused_steps = FUSED_STEPS
         # the lattice points that hold a node (flat indices into lattice_index, row-major) and their node
         # ids, once per replay instead of once per belief image
         self.lattice_flat = np.flatnonzero(hmap.lattice_index.reshape(-1) >= 0)
         self.lattice_nodes = hmap.lattice_index.reshape(-1)[self.lattice_flat]
+        self._reset_state()
+
+    def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
+        """A new heading hypothesis: the same map and settings (arrays shared, not copied), a fresh state
+        searching globally with heading ``theta_hat`` [rad] and branch log weight ``log_w``."""
+        other = copy.copy(self)
+        other._reset_state()
+        other.theta_hat, other.theta_var, other.log_w = theta_hat, theta_var, log_w
+        return other
+
+    def _reset_state(self) -> None:
+        """Everything a replay changes (hypotheses, mode, monitors, heading), as at the start."""
+        cfg = self.cfg
+        self.hyps = HypothesisSet(self.n_models)
+        self._match_out = np.empty(6)  # step_kernels.window_match's result buffer
+        # theta_hat [rad] and its variance [rad^2] of this heading hypothesis (eq. 7-8), its log weight
+        # among the heading hypotheses, and the log of its hypotheses' total mass before the last
+        # normalization (the update's evidence for this heading; None while tracking)
+        self.theta_hat = 0.0
+        self.theta_var = math.radians(10.0) ** 2
+        self.log_w = 0.0
+        self.last_log_mass: float | None = None
         self.mode = MODE_GLOBAL
         self.unique_count = 0
         self.travel_since_global_m = 0.0
@@ -200,6 +223,13 @@ class _Localizer:
         self.off_first = self.off_mean = 0.0
         self.off_n = 0
         self.n_heading_reinit = 0
+        self.lost_track = False  # tracking dropped back to the global search in the last update
+        self.n_false_alarms = 0  # failed gates overruled by the exit challenger
+        self.challenge_count = 0
+        self.challenge_ema: float | None = None
+        self.challenged = False  # the smoothed challenger margin is below challenge_unsure_nats: level WARN
+        self.challenge_fails = 0
+        self.n_challenge_exits = 0
 
     # -------------------------------------------------------------------------------- matching
 
@@ -375,6 +405,11 @@ class _Localizer:
         ):
             if self._tracking_step(hx, hy, u, dist_m):
                 return
+            if self.false_alarm(hx, hy):
+                self.monitor.reset()  # the track holds: the gate restarts its count
+                self.n_false_alarms += 1
+                self._tracking_step(hx, hy, u, dist_m)
+                return
             self.enter_global()  # the tracked hypothesis failed its gate fail_updates times in a row
             return self.position_update(hx, hy, u, dist_m, have_data)
         search_fused = (
@@ -468,9 +503,56 @@ class _Localizer:
         self.fresh_search = False
         log_w = math.log(eps) - math.log(self._prior_nodes()) + node_log_l[sel]
         hyps.add(node_xy[sel], log_w, sigma_m=cfg.imm.initial_sigma_m)
+        if len(hyps):
+            top = float(hyps.log_p.max())
+            self.last_log_mass = top + math.log(float(np.exp(hyps.log_p - top).sum()))
         hyps.normalize()
         hyps.merge(hc.merge_distance_m)
         hyps.prune(gamma_factor=hc.gamma_factor, max_count=hc.max_hypotheses)
+
+    def challenge(self, hx: np.ndarray, hy: np.ndarray) -> None:
+        """While tracking: the tracked position against the best far node of a global step (smoothed margin
+        [nats], ``gating.challenge_*``); sets :attr:`challenged` (level WARN) and leaves the track when the
+        margin stays below the exit bound."""
+        g = self.cfg.gating
+        self.challenge_count += 1
+        if g.challenge_every <= 0 or self.challenge_count % g.challenge_every or len(self.hyps) != 1:
+            return
+        margin = self._track_margin(hx, hy)
+        if margin is None:
+            return
+        a = g.challenge_alpha
+        self.challenge_ema = margin if self.challenge_ema is None else (1 - a) * self.challenge_ema + a * margin
+        self.challenged = self.challenge_ema < g.challenge_unsure_nats
+        self.challenge_fails = self.challenge_fails + 1 if self.challenge_ema < g.challenge_exit_nats else 0
+        if self.challenge_fails >= g.challenge_exit_checks:
+            self.n_challenge_exits += 1
+            self.enter_global()
+
+    def _track_margin(self, hx: np.ndarray, hy: np.ndarray) -> float | None:
+        """The tracked position's eq. 2 log-likelihood minus that of the best node of a fresh global step
+        farther than ``challenger_distance_m`` [nats]; None when nothing is to compare."""
+        xp, P = self.hyps.state.combined()
+        m = self.match_in_window(hx, hy, xp[0], P[0] + self.R)
+        if m is None:
+            return None
+        node_xy, node_log_l = self.global_step(hx, hy)
+        self.last_node_log_l = node_log_l
+        j = best_far_node(node_xy, node_log_l, float(xp[0, 0]), float(xp[0, 1]),
+                          self.cfg.hypotheses.challenger_distance_m)  # fmt: skip
+        if j < 0:
+            return None
+        return self.kappa * math.log(max(m.score, 1e-12)) - float(node_log_l[j])
+
+    def false_alarm(self, hx: np.ndarray, hy: np.ndarray) -> bool:
+        """After fail_updates missed gates: True when the tracked position still matches at least as well as
+        the best place of a fresh global step away from it (``gating.exit_challenger_margin_nats``), i.e.
+        nothing says the robot is elsewhere (clutter, people, a stretch the map does not have)."""
+        margin = self.cfg.gating.exit_challenger_margin_nats
+        if margin is None or len(self.hyps) != 1:
+            return False
+        found = self._track_margin(hx, hy)
+        return found is not None and found >= margin
 
     def _prior_nodes(self) -> int:
         """N of the initialization prior eps L / N: all nodes, or ``hypotheses.init_prior_nodes``."""
@@ -481,6 +563,7 @@ class _Localizer:
         """The tracked hypothesis failed its gate: search globally again. It stays as a hypothesis (it may
         have been a false alarm); after a real kidnap its likelihood falls far below the new candidates'."""
         self.mode = MODE_GLOBAL
+        self.challenge_ema, self.challenged, self.challenge_fails = None, False, 0
         self.heading_lost = True  # a kidnap moves the heading too: the compass re-initializes it
         self.unique_count = 0
         self.travel_since_global_m = 0.0
@@ -495,13 +578,15 @@ class _Localizer:
             return False
         return self.challenger_margin < margin
 
-    def check_unique(self) -> None:
+    def check_unique(self, branch_p: float = 1.0) -> bool:
+        """§4's uniqueness test; ``branch_p`` is this heading hypothesis's probability (1 with a compass).
+        True when the localizer switched to tracking in this call."""
         hc = self.cfg.hypotheses
         if self.mode != MODE_GLOBAL or not len(self.hyps):
-            return
+            return False
         if self.lone_unbeaten():
-            return  # no evidence either way: the count neither grows nor restarts
-        if float(np.exp(self.hyps.log_p.max())) >= hc.unique_probability:
+            return False  # no evidence either way: the count neither grows nor restarts
+        if float(np.exp(self.hyps.log_p.max())) * branch_p >= hc.unique_probability:
             self.unique_count += 1
         else:
             self.unique_count = 0
@@ -511,6 +596,8 @@ class _Localizer:
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
+            return True
+        return False
 
 
 def _sensor_poses_odom(inputs: LocalizerInputs, odom: _Odometry) -> np.ndarray:
@@ -551,233 +638,460 @@ def localize_inputs(
 ) -> LocalizationRecord:
     """Run the localizer over already-read inputs (see :func:`localize`)."""
     cfg = config if config is not None else LocalizerConfig()
-    lg = cfg.local_grid
-    oc = cfg.orientation
+    if inputs.reading_is_laser.any() and cfg.match.channel_weights_laser != cfg.match.channel_weights:
+        # a laser log matches with its own channel weights (the configuration stored says what was used)
+        match = cfg.match.model_copy(update={"channel_weights": cfg.match.channel_weights_laser})
+        cfg = cfg.model_copy(update={"match": match})
     hmap = (
         hybrid_map
         if hybrid_map is not None
         else build_hybrid_map(inputs.grid, cfg, range_max_m=inputs.sonar_range_max_m)
     )
-    loc = _Localizer(cfg, hmap)
-    odom = _Odometry(inputs.odom_t_ns, inputs.odom_pose)
-    sensor_odom = _sensor_poses_odom(inputs, odom)
-    rng = inputs.reading_range_m.copy()
-    echo = np.isfinite(rng) & (rng > 0) & (rng < inputs.reading_range_max_m * 0.999)
-    rng_used = np.ascontiguousarray(np.where(echo, rng, lg.no_echo_free_m), dtype=np.float64)
-    echo = np.ascontiguousarray(echo, dtype=np.bool_)
-    sensor_odom = np.ascontiguousarray(sensor_odom, dtype=np.float64)
-    half_angle = np.ascontiguousarray(inputs.reading_half_angle_rad, dtype=np.float64)
-    range_max = np.ascontiguousarray(inputs.reading_range_max_m, dtype=np.float64)
-    # the inverse sensor model's settings, in the order step_kernels.observe takes them
-    grid_args = (
-        int(lg.size_cells),
-        float(lg.resolution_m),
-        0.5 * float(lg.arc_thickness_m),
-        float(lg.logodds_occupied),
-        float(lg.logodds_free),
-        float(lg.occupied_threshold),
-        float(lg.free_threshold),
-    )
-    if lg.size_cells <= 0 or lg.size_cells % 2 or lg.resolution_m <= 0:
-        raise ValueError("local_grid.size_cells must be even and > 0, resolution_m > 0")
-    t_read = inputs.reading_t_ns
-    window = lg.window_readings_laser if inputs.reading_is_laser.any() else lg.window_readings
-    period_ns = int(round(cfg.update_period_s * 1e9))
-    t_start = int(max(inputs.odom_t_ns[0], t_read[0]))
-    t_end = int(inputs.odom_t_ns[-1])
-    upd_t = np.arange(t_start + period_ns, t_end + 1, period_ns, dtype=np.int64)
-    n_upd = int(upd_t.size)
+    replay = _Replay(inputs, cfg, hmap)
+    replay.load_kernels()
+    for k in range(replay.n_upd):
+        t0 = time.thread_time() if record_timing else 0.0
+        replay.update(k)
+        if record_timing:
+            replay.diag_cpu[k] = (time.thread_time() - t0) * 1e3
+        if progress is not None:
+            progress(k + 1, replay.n_upd)
+    return replay.record()
 
-    # theta_hat(0) belongs to the time of prev_odo (t_start): the first update adds the odometry turn since
-    # then (eq. 7), so the compass must be read at t_start too, not at the first update (that counted the
-    # first 0.64 s of turning twice: a 30 deg heading error on paper_office, measured)
-    compass0 = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, t_start)
-    prev_odo = odom.at(np.array([t_start]))[0]
-    theta_hat = float(compass0) if compass0 is not None else float(prev_odo[2])
-    theta_var = math.radians(10.0) ** 2
-    alpha = 2.0 * math.pi / oc.sectors
-    max_shift_sectors = int(math.floor(math.radians(oc.max_shift_deg) / alpha))
-    want_polar = oc.method == OrientationMethod.ovt
-    no_polar = np.empty(0)
-    tables = OvtTables(lg.size_cells, lg.resolution_m, oc.sectors)
-    ovt_tables = (tables.d, tables.k0, tables.k1)
 
-    # outputs
-    pose = np.zeros((n_upd, 3))
-    pose_cov = np.zeros((n_upd, 3, 3))
-    hyp_offsets = np.zeros(n_upd + 1, dtype=np.int64)
-    hyp_pose_list: list[np.ndarray] = []
-    hyp_prob_list: list[np.ndarray] = []
-    diag_n = np.zeros(n_upd, dtype=np.int32)
-    diag_maxp = np.zeros(n_upd)
-    diag_cpu = np.zeros(n_upd)
-    diag_level = np.zeros(n_upd, dtype=np.uint8)
-    diag_mode: list[str] = []
-    belief_t: list[int] = []
-    belief: list[np.ndarray] = []
-    grid_t: list[int] = []
-    grids: list[np.ndarray] = []
-    grid_origin: list[tuple[float, float]] = []
-    polar_t: list[int] = []
-    polars: list[np.ndarray] = []
-    next_belief = t_start
-    next_snapshot = t_start
-    belief_ns = int(round(cfg.output.belief_period_s * 1e9))
-    snapshot_ns = int(round(cfg.output.snapshot_period_s * 1e9))
-    first_tracking_update = -1
-    n_total = 0
-    gate_rad = math.radians(lg.compass_gate_deg)
-    n_compass_gated = 0  # heading_source auto: updates whose compass reading failed the gate
+@dataclass
+class _Motion:
+    """The odometry increment of one update: translation dp (2,) in the robot frame at the previous update
+    [m], rotation dth [rad], distance [m]."""
 
-    # everything that depends only on the update times, for all updates at once: odometry poses, compass
-    # samples, the reading window [lo, hi) and whether it holds enough echoes
-    odo_upd = odom.at(upd_t)
-    compass_upd = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, upd_t)
-    win_hi = np.searchsorted(t_read, upd_t, side="right")
-    win_lo = np.maximum(
-        np.searchsorted(t_read, upd_t - int(lg.window_max_age_s * 1e9), side="right"), win_hi - window
-    )
-    echo_cum = np.concatenate([[0], np.cumsum((rng_used > 0) & echo)])
-    have_data_upd = (echo_cum[win_hi] - echo_cum[win_lo]) >= cfg.min_readings_per_update
+    dp: np.ndarray
+    dth: float
+    dist: float
 
-    data_upd = np.flatnonzero(have_data_upd)
-    if data_upd.size and hmap.n_nodes:
-        lo0, hi0 = int(win_lo[data_upd[0]]), int(win_hi[data_upd[0]])
-        _load_kernels(
-            cfg,
-            hmap,
-            (
-                sensor_odom[lo0:hi0],
-                odo_upd[data_upd[0]],
-                0.0,
-                rng_used[lo0:hi0],
-                half_angle[lo0:hi0],
-                echo[lo0:hi0],
-            ),
-            range_max[lo0:hi0],
-            grid_args,
-            ovt_tables,
-            max_shift_sectors,
+
+@dataclass
+class _Observation:
+    """What one heading hypothesis saw in one update: the local grid (n, n) and its thresholded OVT polar
+    histogram (sectors,) along the heading used, for the snapshots."""
+
+    states: np.ndarray | None = None
+    polar: np.ndarray | None = None
+
+
+class _Replay:
+    """One replay of a log, update by update, in the paper's steps (module docstring). Without a compass
+    the heading comes from the building's structure (:mod:`structure`) and the global search runs one
+    :class:`_Localizer` per candidate heading (heading hypotheses), weighed by their evidence."""
+
+    def __init__(self, inputs: LocalizerInputs, cfg: LocalizerConfig, hmap: HybridMap) -> None:
+        lg, oc = cfg.local_grid, cfg.orientation
+        if lg.size_cells <= 0 or lg.size_cells % 2 or lg.resolution_m <= 0:
+            raise ValueError("local_grid.size_cells must be even and > 0, resolution_m > 0")
+        self.inputs, self.cfg, self.hmap = inputs, cfg, hmap
+        self.odom = _Odometry(inputs.odom_t_ns, inputs.odom_pose)
+        rng = inputs.reading_range_m
+        echo = np.isfinite(rng) & (rng > 0) & (rng < inputs.reading_range_max_m * 0.999)
+        self.rng_used = np.ascontiguousarray(np.where(echo, rng, lg.no_echo_free_m), dtype=np.float64)
+        self.echo = np.ascontiguousarray(echo, dtype=np.bool_)
+        self.sensor_odom = np.ascontiguousarray(_sensor_poses_odom(inputs, self.odom), dtype=np.float64)
+        self.half_angle = np.ascontiguousarray(inputs.reading_half_angle_rad, dtype=np.float64)
+        self.range_max = np.ascontiguousarray(inputs.reading_range_max_m, dtype=np.float64)
+        # the inverse sensor model's settings, in the order step_kernels.observe takes them
+        self.grid_args = (int(lg.size_cells), float(lg.resolution_m), 0.5 * float(lg.arc_thickness_m),
+                          float(lg.logodds_occupied), float(lg.logodds_free), float(lg.occupied_threshold),
+                          float(lg.free_threshold))  # fmt: skip
+        t_read = inputs.reading_t_ns
+        window = lg.window_readings_laser if inputs.reading_is_laser.any() else lg.window_readings
+        period_ns = int(round(cfg.update_period_s * 1e9))
+        self.t_start = t_start = int(max(inputs.odom_t_ns[0], t_read[0]))
+        self.upd_t = np.arange(t_start + period_ns, int(inputs.odom_t_ns[-1]) + 1, period_ns, dtype=np.int64)
+        self.n_upd = n_upd = int(self.upd_t.size)
+        self.alpha = 2.0 * math.pi / oc.sectors
+        self.max_shift_sectors = int(math.floor(math.radians(oc.max_shift_deg) / self.alpha))
+        self.want_polar = oc.method == OrientationMethod.ovt
+        tables = OvtTables(lg.size_cells, lg.resolution_m, oc.sectors)
+        self.ovt_tables = (tables.d, tables.k0, tables.k1)
+        self.gate_rad = math.radians(lg.compass_gate_deg)
+
+        # everything that depends only on the update times, for all updates at once: odometry poses, compass
+        # samples, the reading window [lo, hi) and whether it holds enough echoes
+        self.odo_upd = self.odom.at(self.upd_t)
+        self.compass_upd = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, self.upd_t)
+        self.win_hi = np.searchsorted(t_read, self.upd_t, side="right")
+        self.win_lo = np.maximum(
+            np.searchsorted(t_read, self.upd_t - int(lg.window_max_age_s * 1e9), side="right"),
+            self.win_hi - window,
         )
+        echo_cum = np.concatenate([[0], np.cumsum((self.rng_used > 0) & self.echo)])
+        self.have_data_upd = (echo_cum[self.win_hi] - echo_cum[self.win_lo]) >= cfg.min_readings_per_update
+        self.structure = self._structure_setup()
 
-    for k in range(n_upd):
-        t0 = time.perf_counter() if record_timing else 0.0
-        t = int(upd_t[k])
-        odo = odo_upd[k]
-        dp = _rot(-float(prev_odo[2]), odo[:2] - prev_odo[:2])
-        dth = float(odo[2] - prev_odo[2])
-        dist = float(math.hypot(dp[0], dp[1]))
-        u = _rot(theta_hat + 0.5 * dth, dp)
-        prev_odo = odo
-        theta_bar = theta_hat + dth  # eq. 7
-        theta_var += (oc.sigma_per_rad * abs(dth)) ** 2 + (oc.sigma_per_m * dist) ** 2
-        loc.travel_since_global_m += dist
+        # theta_hat(0) belongs to the time of prev_odo (t_start): the first update adds the odometry turn since
+        # then (eq. 7), so the compass must be read at t_start too, not at the first update (that counted the
+        # first 0.64 s of turning twice: a 30 deg heading error on paper_office, measured)
+        compass0 = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, t_start)
+        self.prev_odo = self.odom.at(np.array([t_start]))[0]
+        first = _Localizer(cfg, hmap)
+        first.theta_hat = float(compass0) if compass0 is not None else float(self.prev_odo[2])
+        self.branches = [first]
+        # heading hypotheses are (re)made at the next structural reading: at the start, and after the tracked
+        # hypothesis was lost (without a compass a kidnap leaves the heading open too)
+        self.spawn_pending = self.structure is not None
 
-        have_data = bool(have_data_upd[k])
-        compass: float | None = None if compass_upd is None else float(compass_upd[k])  # type: ignore[index]
-        compass_ok = False
-        if compass is not None:
-            if lg.heading_source == HeadingSource.compass:
-                compass_ok = True
-            elif lg.heading_source == HeadingSource.auto:
-                compass_ok = abs(_wrap(compass - theta_bar)) <= gate_rad  # innovation gate against eq. 7
-                n_compass_gated += not compass_ok
-        theta_used = compass if (compass_ok and compass is not None) else theta_bar
-        if lg.heading_source == HeadingSource.auto and compass_ok and loc.mode != MODE_TRACKING:
+        # outputs
+        self.pose = np.zeros((n_upd, 3))
+        self.pose_cov = np.zeros((n_upd, 3, 3))
+        self.hyp_offsets = np.zeros(n_upd + 1, dtype=np.int64)
+        self.hyp_pose_list: list[np.ndarray] = []
+        self.hyp_prob_list: list[np.ndarray] = []
+        self.diag_n = np.zeros(n_upd, dtype=np.int32)
+        self.diag_maxp = np.zeros(n_upd)
+        self.diag_cpu = np.zeros(n_upd)
+        self.diag_level = np.zeros(n_upd, dtype=np.uint8)
+        self.diag_mode: list[str] = []
+        self.belief_t: list[int] = []
+        self.belief: list[np.ndarray] = []
+        self.grid_t: list[int] = []
+        self.grids: list[np.ndarray] = []
+        self.grid_origin: list[tuple[float, float]] = []
+        self.polar_t: list[int] = []
+        self.polars: list[np.ndarray] = []
+        self.next_belief = self.next_snapshot = t_start
+        self.belief_ns = int(round(cfg.output.belief_period_s * 1e9))
+        self.snapshot_ns = int(round(cfg.output.snapshot_period_s * 1e9))
+        self.first_tracking_update = -1
+        self.n_total = 0
+        self.n_compass_gated = 0  # heading_source auto: updates whose compass reading failed the gate
+        self.n_structure = 0  # updates with a structural heading reading
+        self.n_spawns = 0  # times heading hypotheses were made
+        self.max_branches = 1
+
+    # ----------------------------------------------------------------------------- set-up pieces
+
+    def _structure_setup(self) -> _StructureInputs | None:
+        """The wall directions of the map and the readings' end points (frame odom), when the heading comes
+        from the structure (``structure.mode``: ``auto`` without a compass topic, or ``on``)."""
+        sc = self.cfg.structure
+        has_compass = self.inputs.compass_t_ns.size > 0
+        if sc.mode == StructureMode.off or (sc.mode == StructureMode.auto and has_compass):
+            return None
+        if self.cfg.local_grid.heading_source == HeadingSource.estimate:
+            return None
+        s = self.sensor_odom
+        r = self.inputs.reading_range_m
+        use = self.echo & (r <= sc.max_range_m)
+        idx = np.flatnonzero(use)
+        end_x = s[idx, 0] + r[idx] * np.cos(s[idx, 2])
+        end_y = s[idx, 1] + r[idx] * np.sin(s[idx, 2])
+        grid = self.hmap.occupancy
+        mapdirs = structure.MapDirections(grid, self.hmap.params.resolution_m, pair_min_m=sc.pair_min_m,
+                                          pair_max_m=sc.pair_max_m, smooth_deg=sc.smooth_deg)  # fmt: skip
+        t = self.inputs.reading_t_ns[idx]
+        field, far = build_likelihood_field(self.inputs.grid, sigma_hit_m=sc.evidence_sigma_m, max_dist_m=2.0)
+        return _StructureInputs(mapdirs, t, end_x, end_y, field, far)
+
+    def load_kernels(self) -> None:
+        """Load every per-update kernel once before the loop (:func:`_load_kernels`)."""
+        data_upd = np.flatnonzero(self.have_data_upd)
+        if not (data_upd.size and self.hmap.n_nodes):
+            return
+        k0 = int(data_upd[0])
+        lo0, hi0 = int(self.win_lo[k0]), int(self.win_hi[k0])
+        window = (self.sensor_odom[lo0:hi0], self.odo_upd[k0], 0.0, self.rng_used[lo0:hi0],
+                  self.half_angle[lo0:hi0], self.echo[lo0:hi0])  # fmt: skip
+        _load_kernels(self.cfg, self.hmap, window, self.range_max[lo0:hi0], self.grid_args, self.ovt_tables,
+                      self.max_shift_sectors)  # fmt: skip
+        if self.structure is not None:
+            self.structural_offsets(k0)
+
+    # ------------------------------------------------------------------------------ one update
+
+    def update(self, k: int) -> None:
+        """Update k: odometry increment, then every heading hypothesis's §2-§4 steps, their weights, the
+        outputs."""
+        odo = self.odo_upd[k]
+        prev = self.prev_odo
+        dp = _rot(-float(prev[2]), odo[:2] - prev[:2])
+        dth = float(odo[2] - prev[2])
+        motion = _Motion(dp, dth, float(math.hypot(dp[0], dp[1])))
+        self.prev_odo = odo
+        have_data = bool(self.have_data_upd[k])
+        offsets = self.structural_offsets(k) if self.structure is not None and have_data else None
+        if offsets and self.spawn_pending:
+            self.spawn_heading_hypotheses(k, offsets)
+        seen: list[_Observation] = []
+        for loc in self.branches:
+            seen.append(self.branch_update(loc, k, motion, have_data, offsets))
+        best = self.weigh_heading_hypotheses(have_data)
+        self.record_update(k, have_data, seen[best] if best < len(seen) else _Observation())
+
+    def structural_offsets(self, k: int) -> list[tuple[float, float]]:
+        """The rotations odom -> map (rad, with strength) that the wall directions of the last
+        ``structure.window_s`` give at update k; empty when too few point pairs (:mod:`structure`)."""
+        st, sc = self.structure, self.cfg.structure
+        assert st is not None
+        t = int(self.upd_t[k])
+        lo = int(np.searchsorted(st.t_ns, t - int(sc.window_s * 1e9), side="right"))
+        hi = int(np.searchsorted(st.t_ns, t, side="right"))
+        if hi - lo > sc.max_points:
+            pick = lo + (np.arange(sc.max_points) * (hi - lo)) // sc.max_points
+        else:
+            pick = np.arange(lo, hi)
+        h_obs, n_pairs = structure.observed_histogram(
+            st.end_x[pick], st.end_y[pick], pair_min_m=sc.pair_min_m, pair_max_m=sc.pair_max_m,
+            smooth_bins=st.mapdirs.smooth_bins,
+        )  # fmt: skip
+        if n_pairs < sc.min_pairs:
+            return []
+        self.n_structure += 1
+        return structure.structural_offsets(h_obs, st.mapdirs, min_ratio=sc.peak_ratio,
+                                            max_peaks=sc.max_peaks)  # fmt: skip
+
+    def spawn_heading_hypotheses(self, k: int, offsets: list[tuple[float, float]]) -> None:
+        """One heading hypothesis (a :class:`_Localizer` searching globally) per candidate heading
+        yaw_odom + delta (+ pi). At the start they replace the odometry-yaw guess; after a lost track the
+        lost hypothesis stays (a false alarm keeps its place) and the others join it at equal weight."""
+        yaw = float(self.odo_upd[k][2])
+        candidates = [_wrap(yaw + d + half) for d, _ in offsets for half in (0.0, math.pi)]
+        var = math.radians(self.cfg.structure.gate_deg) ** 2
+        keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
+        w0 = max((b.log_w for b in keep), default=0.0)
+        new = [b for b in keep]
+        for theta in candidates:
+            if any(abs(_wrap(theta - b.theta_hat)) < math.radians(20.0) for b in new):
+                continue
+            new.append(self.branches[0].branch(theta, var, w0))
+        self.branches = new
+        self._normalize_branch_weights()
+        self.spawn_pending = False
+        self.n_spawns += 1
+        self.max_branches = max(self.max_branches, len(new))
+
+    def _normalize_branch_weights(self) -> None:
+        w = np.array([b.log_w for b in self.branches])
+        m = float(w.max())
+        lse = m + math.log(float(np.exp(w - m).sum()))
+        for b in self.branches:
+            b.log_w -= lse
+
+    def weigh_heading_hypotheses(self, have_data: bool) -> int:
+        """Bayes over the heading hypotheses: each one's weight times its update evidence (its hypotheses'
+        mass before normalization), the drop per update capped like ``hypotheses.max_loglik_drop``; the
+        improbable ones dropped; a unique one (it switched to tracking) ends the others. Returns the index
+        of the most probable."""
+        branches = self.branches
+        if len(branches) == 1:
+            b = branches[0]
+            if b.mode == MODE_TRACKING:
+                self.spawn_pending = False
+            elif self.structure is not None and b.mode == MODE_GLOBAL and b.lost_track:
+                b.lost_track = False
+                self.spawn_pending = True
+            return 0
+        tracking = [i for i, b in enumerate(branches) if b.mode == MODE_TRACKING]
+        if tracking:
+            winner = branches[tracking[0]]
+            winner.log_w = 0.0
+            self.branches = [winner]
+            return 0
+        if have_data:
+            incr = np.array([-math.inf if b.last_log_mass is None else b.last_log_mass for b in branches])
+            if np.isfinite(incr).any():
+                cap = self.cfg.hypotheses.max_loglik_drop
+                if cap is not None:
+                    incr = np.maximum(incr, float(incr.max()) - cap)
+                for b, d in zip(branches, incr, strict=True):
+                    b.log_w += float(d)
+                self._normalize_branch_weights()
+            for b in branches:
+                b.last_log_mass = None
+        # a heading the structure offers stays a hypothesis while the search goes on: its weight is floored,
+        # not dropped (once dropped, nothing would bring the true heading back)
+        floor = math.log(self.cfg.structure.branch_min_probability)
+        if any(b.log_w < floor for b in branches):
+            for b in branches:
+                b.log_w = max(b.log_w, floor)
+            self._normalize_branch_weights()
+        return int(np.argmax([b.log_w for b in branches]))
+
+    def branch_update(
+        self,
+        loc: _Localizer,
+        k: int,
+        motion: _Motion,
+        have_data: bool,
+        offsets: list[tuple[float, float]] | None,
+    ) -> _Observation:
+        """§2-§4 for one heading hypothesis: eq. 7, the heading reading, the local grid, the orientation
+        (eq. 3-8), the position (eq. 1-2, IMM, soft gating, hypotheses) and the uniqueness test."""
+        lg, oc = self.cfg.local_grid, self.cfg.orientation
+        odo = self.odo_upd[k]
+        u = _rot(loc.theta_hat + 0.5 * motion.dth, motion.dp)
+        theta_bar = loc.theta_hat + motion.dth  # eq. 7
+        loc.theta_var += (oc.sigma_per_rad * abs(motion.dth)) ** 2 + (oc.sigma_per_m * motion.dist) ** 2
+        loc.travel_since_global_m += motion.dist
+
+        compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
+        reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo)
+        theta_used = reading if (compass_ok and reading is not None) else theta_bar
+        if self.structure is not None and compass_ok and reading is not None:
+            # the structural heading is the measurement of eq. 8 (Theta_M := reading) in every mode
+            theta_bar = orientation_update(reading, theta_bar, self.cfg.structure.k)
+            theta_used = theta_bar
+        elif lg.heading_source == HeadingSource.auto and compass_ok and loc.mode != MODE_TRACKING:
             # no OVT reference while searching globally: the accepted compass is the measurement of eq. 8
             # (Theta_M := compass), so odometry drift cannot carry theta_bar out of the gate
             theta_bar = orientation_update(theta_used, theta_bar, oc.k)
 
-        # the readings placed along theta_used: the local grid and the map's expected grid share them
-        lo_k, hi_k = int(win_lo[k]), int(win_hi[k])
-        states: np.ndarray | None = None
-        polar_thr: np.ndarray | None = None
-        ref: np.ndarray | None = None
-        ref_sectors = n_occ = 0
-        tracking = loc.mode == MODE_TRACKING and len(loc.hyps) > 0
-        map_ref = want_polar and oc.reference == PolarReference.map and tracking
+        seen = _Observation()
+        placed = ref = None
+        n_occ = ref_sectors = 0
+        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
         if have_data:
-            placed = np.empty((3, hi_k - lo_k))
-            states = np.empty((lg.size_cells, lg.size_cells), dtype=np.int8)
-            polar_thr = np.empty(oc.sectors) if want_polar else None
-            n_occ = observe(
-                sensor_odom[lo_k:hi_k],
-                odo,
-                theta_used,
-                rng_used[lo_k:hi_k],
-                half_angle[lo_k:hi_k],
-                echo[lo_k:hi_k],
-                grid_args,
-                ovt_tables,
-                oc.mean_threshold,
-                want_polar,
-                placed,
-                states,
-                polar_thr if polar_thr is not None else no_polar,
-            )
-            if map_ref:
-                # the local grid the map predicts for the same readings, seen from the estimated pose (the
-                # reference of eq. 6), and its polar histogram
-                bxy, _ = loc.hyps.state.combined()
-                ref = np.empty(oc.sectors)
-                ref_sectors = map_reference_polar(
-                    hmap.occupancy,
-                    hmap.origin_x_m,
-                    hmap.origin_y_m,
-                    hmap.params.resolution_m,
-                    placed,
-                    float(bxy[0, 0]),
-                    float(bxy[0, 1]),
-                    half_angle[lo_k:hi_k],
-                    range_max[lo_k:hi_k],
-                    oc.cone_rays,
-                    grid_args,
-                    ovt_tables,
-                    oc.mean_threshold,
-                    ref,
-                )
+            seen, placed, n_occ = self.observe(k, theta_used)
+            tracking = loc.mode == MODE_TRACKING and len(loc.hyps) > 0
+            if self.want_polar and oc.reference == PolarReference.map and tracking:
+                ref, ref_sectors = self.map_reference(loc, k, placed)
         # ---- orientation (§3)
+        theta_hat = theta_bar
         if oc.method == OrientationMethod.compass and compass is not None:
             theta_hat = float(compass)
-            theta_var = math.radians(oc.theta_m_sigma_deg) ** 2
-        elif oc.method == OrientationMethod.ovt and states is not None and polar_thr is not None:
+            loc.theta_var = math.radians(oc.theta_m_sigma_deg) ** 2
+        elif oc.method == OrientationMethod.ovt and seen.states is not None and seen.polar is not None:
             if oc.reference == PolarReference.previous and loc.prev_polar is not None:
                 ref = loc.prev_polar
                 ref_sectors = int(np.count_nonzero(ref))
-            theta_new = theta_bar
             if ref is not None and n_occ >= oc.min_occupied_cells and ref_sectors >= 3:
                 theta_m = step_matching_orientation(
-                    polar_thr, ref, theta_used, theta_bar, max_shift_sectors, oc.tie_tolerance
+                    seen.polar, ref, theta_used, theta_bar, self.max_shift_sectors, oc.tie_tolerance
                 )
-                theta_new = orientation_update(theta_m, theta_bar, oc.k)  # eq. 8
-                theta_var = oc.k**2 * theta_var + (1 - oc.k) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
-            theta_hat = float(theta_new)
+                theta_hat = float(orientation_update(theta_m, theta_bar, oc.k))  # eq. 8
+                loc.theta_var = (oc.k**2 * loc.theta_var
+                                 + (1 - oc.k) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2)  # fmt: skip
             if oc.reference == PolarReference.previous:
-                loc.prev_polar = np.roll(polar_thr, -int(round(_wrap(theta_used - theta_hat) / alpha)))
+                loc.prev_polar = np.roll(seen.polar, -int(round(_wrap(theta_used - theta_hat) / self.alpha)))
             if not compass_ok and abs(_wrap(theta_hat - theta_used)) >= math.radians(oc.rebuild_grid_deg):
                 # the grid again, along the corrected heading (the polar histogram is not needed again)
-                observe(
-                    sensor_odom[lo_k:hi_k],
-                    odo,
-                    theta_hat,
-                    rng_used[lo_k:hi_k],
-                    half_angle[lo_k:hi_k],
-                    echo[lo_k:hi_k],
-                    grid_args,
-                    ovt_tables,
-                    oc.mean_threshold,
-                    False,
-                    np.empty((3, hi_k - lo_k)),
-                    states,
-                    no_polar,
-                )
+                observe(self.sensor_odom[lo_k:hi_k], odo, theta_hat, self.rng_used[lo_k:hi_k],
+                        self.half_angle[lo_k:hi_k], self.echo[lo_k:hi_k], self.grid_args, self.ovt_tables,
+                        oc.mean_threshold, False, np.empty((3, hi_k - lo_k)), seen.states,
+                        np.empty(0))  # fmt: skip
+        theta_hat = self.compass_reinit(loc, compass, theta_hat, motion.dist)
+        loc.theta_hat = _wrap(theta_hat)
+
+        # ---- position (§2, §4)
+        n = lg.size_cells
+        if seen.states is not None:
+            hx = np.empty((n, 3), dtype=np.int32)
+            hy = np.empty((n, 3), dtype=np.int32)
+            weighted_histograms(seen.states, loc.w, hx, hy)
         else:
-            theta_hat = theta_bar
+            hx = hy = np.zeros((n, 3), dtype=np.int32)
+        was = loc.mode
+        loc.position_update(hx, hy, u, motion.dist, have_data)
+        if placed is not None and len(self.branches) > 1:
+            loc.last_log_mass = self.heading_evidence(loc, k, placed)
+        if have_data and was == MODE_TRACKING and loc.mode == MODE_TRACKING:
+            loc.challenge(hx, hy)
+        if was == MODE_TRACKING and loc.mode == MODE_GLOBAL:
+            loc.lost_track = True
+        if have_data:
+            loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
+        return seen
+
+    def heading_evidence(self, loc: _Localizer, k: int, placed: np.ndarray) -> float | None:
+        """log sum_j P(h_j) p(z | h_j, theta): the window's echo end points (placed along this heading
+        hypothesis's theta, (3, K) from :meth:`observe`) scored in the map's likelihood field at each of its
+        hypotheses (``structure.evidence_*``); None without hypotheses or echoes."""
+        st, sc = self.structure, self.cfg.structure
+        if st is None or not len(loc.hyps):
+            return None
+        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
+        echo = np.flatnonzero(self.echo[lo_k:hi_k])
+        if echo.size == 0:
+            return None
+        if echo.size > sc.evidence_beams:
+            echo = echo[(np.arange(sc.evidence_beams) * echo.size) // sc.evidence_beams]
+        beams = np.ascontiguousarray(placed[:, echo].T)
+        xy, _ = loc.hyps.state.combined()
+        poses = np.zeros((xy.shape[0], 3))
+        poses[:, :2] = xy  # the placement is map-aligned already: the pose's yaw is 0
+        out = np.empty(xy.shape[0])
+        g = self.inputs.grid
+        likelihood_field_loglik(poses, beams, np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo]),
+                                np.ascontiguousarray(self.range_max[lo_k:hi_k][echo]), st.field, st.field_far,
+                                g.origin_x_m, g.origin_y_m, g.resolution_m, sc.evidence_z_hit,
+                                1.0 - sc.evidence_z_hit, COMBINE_PRODUCT, out)  # fmt: skip
+        score = loc.hyps.log_p + out * (sc.evidence_weight / echo.size)
+        top = float(score.max())
+        return top + math.log(float(np.exp(score - top).sum()))
+
+    def heading_reading(
+        self,
+        compass: float | None,
+        offsets: list[tuple[float, float]] | None,
+        theta_bar: float,
+        odo: np.ndarray,
+    ) -> tuple[float | None, bool]:
+        """The absolute heading measurement of this update [rad] and whether it is used: the compass (per
+        ``local_grid.heading_source``, gated against eq. 7's theta_bar in ``auto``), or without one the
+        structural heading nearest theta_bar, gated by ``structure.gate_deg``."""
+        hs = self.cfg.local_grid.heading_source
+        if self.structure is None:
+            if compass is None:
+                return None, False
+            if hs == HeadingSource.compass:
+                return compass, True
+            if hs == HeadingSource.auto:
+                ok = abs(_wrap(compass - theta_bar)) <= self.gate_rad  # innovation gate against eq. 7
+                self.n_compass_gated += not ok
+                return compass, ok
+            return compass, False
+        if not offsets:
+            return None, False
+        yaw = float(odo[2])
+        cands = [yaw + d + half for d, _ in offsets for half in (0.0, math.pi)]
+        nearest = min(cands, key=lambda c: abs(_wrap(c - theta_bar)))
+        reading = theta_bar + _wrap(nearest - theta_bar)
+        return reading, abs(reading - theta_bar) <= math.radians(self.cfg.structure.gate_deg)
+
+    def observe(self, k: int, heading: float) -> tuple[_Observation, np.ndarray, int]:
+        """§2 and eq. 3-5: the local grid of update k's window along ``heading`` and its OVT polar histogram;
+        also the readings placed relative to the robot (3, K) and the occupied cell count."""
+        lg, oc = self.cfg.local_grid, self.cfg.orientation
+        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
+        placed = np.empty((3, hi_k - lo_k))
+        states = np.empty((lg.size_cells, lg.size_cells), dtype=np.int8)
+        polar = np.empty(oc.sectors) if self.want_polar else None
+        n_occ = observe(self.sensor_odom[lo_k:hi_k], self.odo_upd[k], heading, self.rng_used[lo_k:hi_k],
+                        self.half_angle[lo_k:hi_k], self.echo[lo_k:hi_k], self.grid_args, self.ovt_tables,
+                        oc.mean_threshold, self.want_polar, placed, states,
+                        polar if polar is not None else np.empty(0))  # fmt: skip
+        return _Observation(states, polar), placed, n_occ
+
+    def map_reference(self, loc: _Localizer, k: int, placed: np.ndarray) -> tuple[np.ndarray, int]:
+        """The reference of eq. 6: the polar histogram of the local grid the map predicts for the same
+        readings, seen from the tracked estimate; and its number of non-zero sectors."""
+        oc, hmap = self.cfg.orientation, self.hmap
+        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
+        bxy, _ = loc.hyps.state.combined()
+        ref = np.empty(oc.sectors)
+        n = map_reference_polar(hmap.occupancy, hmap.origin_x_m, hmap.origin_y_m, hmap.params.resolution_m,
+                                placed, float(bxy[0, 0]), float(bxy[0, 1]), self.half_angle[lo_k:hi_k],
+                                self.range_max[lo_k:hi_k], oc.cone_rays, self.grid_args, self.ovt_tables,
+                                oc.mean_threshold, ref)  # fmt: skip
+        return ref, n
+
+    def compass_reinit(self, loc: _Localizer, compass: float | None, theta_hat: float, dist: float) -> float:
+        """A kidnap turns the robot too: after a lost track the compass re-initializes theta_hat when they
+        differ by more than ``orientation.reinit_deg``; while searching globally, a compass that disagrees by
+        a steady offset over ``reinit_travel_m`` does so as well (a magnetic disturbance is local)."""
+        oc = self.cfg.orientation
         if loc.heading_lost:
             loc.heading_lost = False
             if compass is not None and abs(_wrap(float(compass) - theta_hat)) > math.radians(oc.reinit_deg):
                 theta_hat = float(compass)
-                theta_var = math.radians(10.0) ** 2
+                loc.theta_var = math.radians(10.0) ** 2
         if compass is not None and loc.mode == MODE_GLOBAL and oc.reinit_travel_m is not None:
             # A kidnap during the global search (or right after a false alarm) is not a gate failure, so
             # nothing above re-initializes theta_hat, and the gated compass is refused for ever. A compass
@@ -795,29 +1109,29 @@ def localize_inputs(
                     loc.off_travel_m = 0.0  # the offset moved: a disturbance, not a turned robot
                 elif loc.off_travel_m >= oc.reinit_travel_m:
                     theta_hat = _wrap(loc.off_first + loc.off_mean + theta_hat)
-                    theta_var = math.radians(10.0) ** 2
+                    loc.theta_var = math.radians(10.0) ** 2
                     loc.off_travel_m = 0.0
                     loc.n_heading_reinit += 1
             else:
                 loc.off_travel_m = 0.0
-        theta_hat = _wrap(theta_hat)
+        return theta_hat
 
-        # ---- position (§2, §4)
-        if states is not None:
-            hx = np.empty((lg.size_cells, 3), dtype=np.int32)
-            hy = np.empty((lg.size_cells, 3), dtype=np.int32)
-            weighted_histograms(states, loc.w, hx, hy)
-        else:
-            hx = hy = np.zeros((lg.size_cells, 3), dtype=np.int32)
-        loc.position_update(hx, hy, u, dist, have_data)
-        if have_data:
-            loc.check_unique()
-        if loc.mode == MODE_TRACKING and first_tracking_update < 0:
-            first_tracking_update = k
+    # ------------------------------------------------------------------------------- outputs
 
-        # ---- outputs
+    def record_update(self, k: int, have_data: bool, seen: _Observation) -> None:
+        """The outputs of update k: the most probable heading hypothesis's best position and heading, the
+        covariance of the whole belief around it, every live hypothesis, diagnostics, belief and snapshots."""
+        cfg, hmap = self.cfg, self.hmap
+        lg, oc = cfg.local_grid, cfg.orientation
+        t = int(self.upd_t[k])
+        weights = [math.exp(b.log_w) for b in self.branches]
+        bi = int(np.argmax(weights))
+        loc = self.branches[bi]
+        if loc.mode == MODE_TRACKING and self.first_tracking_update < 0:
+            self.first_tracking_update = k
         hyps = loc.hyps
         mode = loc.mode if have_data else MODE_NO_DATA
+        pose, pose_cov = self.pose, self.pose_cov
         if len(hyps):
             xy, P = hyps.state.combined()
             p = hyps.p
@@ -834,85 +1148,125 @@ def localize_inputs(
                 w_c = 1.0 / (1.0 + math.exp(min(c_margin, 50.0)))
                 dc = c_xy - xy[b]
                 cov_xy = (1.0 - w_c) * cov_xy + w_c * np.outer(dc, dc)
-            pose[k] = (xy[b, 0], xy[b, 1], theta_hat)
+            several = len(self.branches) > 1
+            if several:
+                cov_xy = weights[bi] * cov_xy
+            hp_list, pr_list = [], []
+            for wb, other in zip(weights, self.branches, strict=True):
+                if not len(other.hyps):
+                    continue
+                oxy, o_cov = other.hyps.state.combined()
+                hp = np.empty((len(other.hyps), 3))
+                hp[:, :2] = oxy
+                hp[:, 2] = other.theta_hat
+                hp_list.append(hp)
+                pr_list.append(other.hyps.p * wb if several else other.hyps.p)
+                if other is not loc:
+                    # the other headings' hypotheses are part of the belief: their mass around the estimate
+                    do = oxy - xy[b]
+                    cov_xy = cov_xy + np.einsum("h,hab->ab", other.hyps.p * wb,
+                                                o_cov + do[:, :, None] * do[:, None, :])  # fmt: skip
+            pose[k] = (xy[b, 0], xy[b, 1], loc.theta_hat)
             pose_cov[k, :2, :2] = cov_xy
-            hp = np.empty((len(hyps), 3))
-            hp[:, :2] = xy
-            hp[:, 2] = theta_hat
-            hyp_pose_list.append(hp)
-            hyp_prob_list.append(p)
-            n_total += len(hyps)
-            diag_maxp[k] = float(p.max())
+            hp_all = np.concatenate(hp_list)
+            pr_all = np.concatenate(pr_list)
+            self.hyp_pose_list.append(hp_all)
+            self.hyp_prob_list.append(pr_all)
+            self.n_total += hp_all.shape[0]
+            self.diag_maxp[k] = float(pr_all.max())
         else:
-            pose[k] = (pose[k - 1, 0], pose[k - 1, 1], theta_hat) if k else (0.0, 0.0, theta_hat)
+            pose[k] = (pose[k - 1, 0], pose[k - 1, 1], loc.theta_hat) if k else (0.0, 0.0, loc.theta_hat)
             big = float(max(hmap.occupancy.shape) * hmap.params.resolution_m) ** 2
             pose_cov[k, :2, :2] = np.eye(2) * big
-        pose_cov[k, 2, 2] = theta_var
-        hyp_offsets[k + 1] = n_total
-        diag_n[k] = len(hyps)
+        pose_cov[k, 2, 2] = loc.theta_var
+        self.hyp_offsets[k + 1] = self.n_total
+        self.diag_n[k] = self.n_total - int(self.hyp_offsets[k])
         sigma_max = math.sqrt(_largest_eigenvalue_2x2(pose_cov[k, :2, :2]))
-        unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m
-        diag_level[k] = 1 if unsure else 0
-        diag_mode.append(mode)
-        if t >= next_belief:
-            belief_t.append(t)
-            belief.append(_belief_image(loc))
-            next_belief += belief_ns
-        if t >= next_snapshot and states is not None:
-            grid_t.append(t)
-            grids.append(states.copy())
+        unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m or loc.challenged
+        self.diag_level[k] = 1 if unsure else 0
+        self.diag_mode.append(mode)
+        if t >= self.next_belief:
+            self.belief_t.append(t)
+            self.belief.append(_belief_image(loc))
+            self.next_belief += self.belief_ns
+        if t >= self.next_snapshot and seen.states is not None:
+            self.grid_t.append(t)
+            self.grids.append(seen.states.copy())
             half_m = 0.5 * lg.size_cells * lg.resolution_m
-            grid_origin.append((float(pose[k, 0]) - half_m, float(pose[k, 1]) - half_m))
-            if polar_thr is None:
-                polar_thr, _ = ovt_polar_histogram(states, resolution_m=lg.resolution_m, sectors=oc.sectors)
-            polar_t.append(t)
-            polars.append(polar_thr.astype(np.float32))
-            next_snapshot += snapshot_ns
-        if record_timing:
-            diag_cpu[k] = (time.perf_counter() - t0) * 1e3
-        if progress is not None:
-            progress(k + 1, n_upd)
+            self.grid_origin.append((float(pose[k, 0]) - half_m, float(pose[k, 1]) - half_m))
+            polar = seen.polar
+            if polar is None:
+                polar, _ = ovt_polar_histogram(seen.states, resolution_m=lg.resolution_m, sectors=oc.sectors)
+            self.polar_t.append(t)
+            self.polars.append(polar.astype(np.float32))
+            self.next_snapshot += self.snapshot_ns
 
-    base_t, base_odom, base_compass, anchor = _baselines(inputs, odom, upd_t, pose, first_tracking_update)
-    sp = hmap.params.node_spacing_m
-    meta = {  # the writer adds the standard keys (source_log, source_seed, ...)
-        "hybrid_map_key": hmap.key,
-        "hybrid_map_nodes": str(hmap.n_nodes),
-        "baseline_anchor_t_ns": str(anchor),
-        "compass_gated_updates": str(n_compass_gated),
-        "heading_reinitializations": str(loc.n_heading_reinit),
-    }
-    return LocalizationRecord(
-        source_log=inputs.source_log,
-        source_metadata=dict(inputs.source_metadata),
-        config_yaml=cfg.to_yaml(),
-        grid=inputs.grid,
-        pose_t_ns=upd_t.copy(),
-        pose=pose,
-        pose_cov=pose_cov,
-        hyp_offsets=hyp_offsets,
-        hyp_pose=np.concatenate(hyp_pose_list) if hyp_pose_list else np.zeros((0, 3)),
-        hyp_prob=np.concatenate(hyp_prob_list) if hyp_prob_list else np.zeros(0),
-        diag_n_hypotheses=diag_n,
-        diag_max_probability=diag_maxp,
-        diag_cpu_ms=diag_cpu,
-        diag_level=diag_level,
-        diag_mode=diag_mode,
-        belief_t_ns=np.asarray(belief_t, dtype=np.int64),
-        belief=belief,
-        belief_resolution_m=sp,
-        belief_origin=(hmap.lattice_origin_m[0] - 0.5 * sp, hmap.lattice_origin_m[1] - 0.5 * sp),
-        baseline_odom_t_ns=base_t,
-        baseline_odom_pose=base_odom,
-        baseline_compass_pose=base_compass,
-        local_grid_t_ns=np.asarray(grid_t, dtype=np.int64),
-        local_grids=grids,
-        local_grid_resolution_m=lg.resolution_m,
-        polar_t_ns=np.asarray(polar_t, dtype=np.int64),
-        polar_histograms=np.asarray(polars, dtype=np.float32).reshape(-1, oc.sectors),
-        metadata=meta,
-        local_grid_origin_m=np.asarray(grid_origin, dtype=np.float64).reshape(-1, 2),
-    )
+    def record(self) -> LocalizationRecord:
+        """The replay's :class:`LocalizationRecord` (after the last update)."""
+        cfg, hmap, inputs = self.cfg, self.hmap, self.inputs
+        lg, oc = cfg.local_grid, cfg.orientation
+        base_t, base_odom, base_compass, anchor = _baselines(
+            inputs, self.odom, self.upd_t, self.pose, self.first_tracking_update
+        )
+        sp = hmap.params.node_spacing_m
+        meta = {  # the writer adds the standard keys (source_log, source_seed, ...)
+            "hybrid_map_key": hmap.key,
+            "hybrid_map_nodes": str(hmap.n_nodes),
+            "baseline_anchor_t_ns": str(anchor),
+            "compass_gated_updates": str(self.n_compass_gated),
+            "heading_reinitializations": str(sum(b.n_heading_reinit for b in self.branches)),
+            "false_alarms_overruled": str(sum(b.n_false_alarms for b in self.branches)),
+            "challenger_exits": str(sum(b.n_challenge_exits for b in self.branches)),
+        }
+        if self.structure is not None:
+            meta["heading_source"] = "structure"
+            meta["structure_readings"] = str(self.n_structure)
+            meta["heading_hypotheses_made"] = str(self.n_spawns)
+            meta["heading_hypotheses_max"] = str(self.max_branches)
+        return LocalizationRecord(
+            source_log=inputs.source_log,
+            source_metadata=dict(inputs.source_metadata),
+            config_yaml=cfg.to_yaml(),
+            grid=inputs.grid,
+            pose_t_ns=self.upd_t.copy(),
+            pose=self.pose,
+            pose_cov=self.pose_cov,
+            hyp_offsets=self.hyp_offsets,
+            hyp_pose=np.concatenate(self.hyp_pose_list) if self.hyp_pose_list else np.zeros((0, 3)),
+            hyp_prob=np.concatenate(self.hyp_prob_list) if self.hyp_prob_list else np.zeros(0),
+            diag_n_hypotheses=self.diag_n,
+            diag_max_probability=self.diag_maxp,
+            diag_cpu_ms=self.diag_cpu,
+            diag_level=self.diag_level,
+            diag_mode=self.diag_mode,
+            belief_t_ns=np.asarray(self.belief_t, dtype=np.int64),
+            belief=self.belief,
+            belief_resolution_m=sp,
+            belief_origin=(hmap.lattice_origin_m[0] - 0.5 * sp, hmap.lattice_origin_m[1] - 0.5 * sp),
+            baseline_odom_t_ns=base_t,
+            baseline_odom_pose=base_odom,
+            baseline_compass_pose=base_compass,
+            local_grid_t_ns=np.asarray(self.grid_t, dtype=np.int64),
+            local_grids=self.grids,
+            local_grid_resolution_m=lg.resolution_m,
+            polar_t_ns=np.asarray(self.polar_t, dtype=np.int64),
+            polar_histograms=np.asarray(self.polars, dtype=np.float32).reshape(-1, oc.sectors),
+            metadata=meta,
+            local_grid_origin_m=np.asarray(self.grid_origin, dtype=np.float64).reshape(-1, 2),
+        )
+
+
+@dataclass
+class _StructureInputs:
+    """The map's wall directions and the echo end points (frame odom, stamps ascending) they are compared
+    with (:mod:`structure`)."""
+
+    mapdirs: structure.MapDirections
+    t_ns: np.ndarray  # int64 (E,)
+    end_x: np.ndarray  # float64 (E,) [m], frame odom
+    end_y: np.ndarray  # float64 (E,) [m]
+    field: np.ndarray  # float32 (H, W) likelihood field of the map (mcl.sensor.build_likelihood_field)
+    field_far: float  # its value off the map
 
 
 def _kernels_loaded() -> bool:

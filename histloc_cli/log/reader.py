@@ -617,6 +617,7 @@ class LogReader:
                 raise WrongTopicTypeError(self.path, topic, types[topic], cdr.COLUMN_KEYS)
         wanted = {int(c) for v in ids.values() for c in v.tolist()}
         pieces: dict[str, list[dict[str, np.ndarray]]] = {topic: [] for topic in topics}
+        backwards: dict[str, int] = {}  # log times that run backwards in file order, per topic
         for group in self._groups(wanted):
             for block in group:
                 buf, table = self._block_records(block)
@@ -628,6 +629,10 @@ class LogReader:
                     sel = np.flatnonzero(np.isin(channel, ids[topic]))
                     if sel.size == 0:
                         continue
+                    in_file = log_time[sel[np.argsort(idx[sel], kind="stable")]]
+                    back = int(np.count_nonzero(in_file[1:] < in_file[:-1]))
+                    if back:
+                        backwards[topic] = backwards.get(topic, 0) + back
                     order = sel[np.lexsort((idx[sel], log_time[sel]))]
                     try:
                         cols = cdr.decode_columns(types[topic], buf, d0[order], d1[order])
@@ -637,6 +642,14 @@ class LogReader:
                         ) from None
                     cols["t_ns"] = log_time[order]
                     pieces[topic].append(cols)
+        if backwards:
+            warnings.warn(
+                f"{self.path}: log times run backwards "
+                + ", ".join(f"{n} time(s) on {t}" for t, n in sorted(backwards.items()))
+                + "; those messages are read in log-time order",
+                UserWarning,
+                stacklevel=3,
+            )
         return {topic: _join_columns(types[topic], pieces[topic]) for topic in topics}
 
 
@@ -732,15 +745,70 @@ def _extra(meta: dict[str, str], standard: frozenset[str]) -> dict[str, str]:
     return {k: v for k, v in meta.items() if k not in standard}
 
 
+def _finite_rows(cols: dict[str, np.ndarray], keys: Sequence[str]) -> np.ndarray:
+    """bool (N,): the messages whose values under ``keys`` are all finite."""
+    ok = np.ones(cols["t_ns"].shape[0], dtype=bool)
+    for k in keys:
+        v = np.asarray(cols[k], dtype=np.float64)
+        ok &= np.isfinite(v.reshape(v.shape[0], int(np.prod(v.shape[1:])))).all(axis=1)  # also for N = 0
+    return ok
+
+
+def _drop_nonfinite(path: Path, topics: dict[str, dict[str, np.ndarray]],
+                    keys: dict[str, tuple[str, ...]]) -> dict[str, dict[str, np.ndarray]]:
+    """Drop the messages of each topic whose ``keys`` values are not finite, with ONE warning that counts
+    them (issue 11: a NaN in one /odom quaternion went on to become a NaN baseline the report hid)."""
+    out: dict[str, dict[str, np.ndarray]] = {}
+    notes: list[str] = []
+    for topic, cols in topics.items():
+        ok = _finite_rows(cols, keys[topic])
+        if ok.all():
+            out[topic] = cols
+            continue
+        notes.append(f"{int(np.count_nonzero(~ok))} of {ok.size} on {topic}")
+        out[topic] = {k: v[ok] for k, v in cols.items()}
+    if notes:
+        warnings.warn(f"{path}: skipped messages with non-finite values: {'; '.join(notes)}",
+                      UserWarning, stacklevel=3)
+    return out
+
+
+def _require_finite(path: Path, topic: str, cols: dict[str, np.ndarray], keys: Sequence[str]) -> None:
+    """Refuse a localization log with non-finite estimates: a localizer that lost its estimate failed,
+    and a report must not compute its metrics over the estimates that are left (issue 11)."""
+    ok = _finite_rows(cols, keys)
+    if not ok.all():
+        first = int(np.flatnonzero(~ok)[0])
+        raise CorruptLogError(
+            path,
+            f"{int(np.count_nonzero(~ok))} of {ok.size} messages on {topic} hold non-finite values (NaN or "
+            f"inf), the first at log time {int(cols['t_ns'][first])} ns; the estimates were lost, so this "
+            "run cannot be evaluated as if they were not",
+        )
+
+
 def load_simulation(path: str | Path) -> SimulationRecord:
     """Read a log written by :func:`~histloc_cli.log.writer.write_simulation` back into its record."""
     from histloc_cli.log.writer import SIMULATION_METADATA_KEYS
 
     with LogReader(path) as r:
         meta = _histloc_meta(r, T.KIND_SIMULATION)
-        _require(r, T.SIMULATION_TOPICS)
-        cols = r.read_columns_many([T.GROUND_TRUTH_POSE, T.ODOM, T.SONAR_RANGE, T.COMPASS_HEADING])
-        gt, od, so, co = (cols[t] for t in (T.GROUND_TRUTH_POSE, T.ODOM, T.SONAR_RANGE, T.COMPASS_HEADING))
+        # a robot without a compass (metadata compass_mount null) logs no /compass/heading
+        has_compass = meta.get("compass_mount", "") != "null"
+        topics = {t: m for t, m in T.SIMULATION_TOPICS.items() if has_compass or t != T.COMPASS_HEADING}
+        _require(r, topics)
+        cols = r.read_columns_many([t for t in (T.GROUND_TRUTH_POSE, T.ODOM, T.SONAR_RANGE, T.COMPASS_HEADING)
+                                    if t in topics])
+        co = cols[T.COMPASS_HEADING] if has_compass else {"t_ns": np.zeros(0, np.int64), "data": np.zeros(0)}
+        pose_keys = ("x", "y", "qx", "qy", "qz", "qw")
+        checked = _drop_nonfinite(
+            r.path,
+            {T.GROUND_TRUTH_POSE: cols[T.GROUND_TRUTH_POSE], T.ODOM: cols[T.ODOM], T.COMPASS_HEADING: co},
+            {T.GROUND_TRUTH_POSE: pose_keys, T.ODOM: (*pose_keys, "linear_x", "angular_z"),
+             T.COMPASS_HEADING: ("data",)},
+        )
+        gt, od, co = checked[T.GROUND_TRUTH_POSE], checked[T.ODOM], checked[T.COMPASS_HEADING]
+        so = cols[T.SONAR_RANGE]
         tf: cdr.TFMessage = _first(r, T.TF_STATIC)
         grid = _map_of(r, meta)
         yaml_bytes = r.attachment(T.SCENARIO_ATTACHMENT)
@@ -783,10 +851,13 @@ def load_simulation(path: str | Path) -> SimulationRecord:
             range_min_m=_meta_float(meta, "sonar_range_min_m", _float32_exact(lo)),
             range_max_m=_meta_float(meta, "sonar_range_max_m", _float32_exact(hi)),
         )
-        try:
-            cx, cy = (float(v) for v in json.loads(meta["compass_mount"]))
-        except (KeyError, ValueError, TypeError):
-            cx, cy = mounts_tf.get(T.COMPASS_FRAME, (0.0, 0.0, 0.0))[:2]
+        compass_mount: tuple[float, float] | None = None
+        if has_compass:
+            try:
+                cx, cy = (float(v) for v in json.loads(meta["compass_mount"]))
+            except (KeyError, ValueError, TypeError):
+                cx, cy = mounts_tf.get(T.COMPASS_FRAME, (0.0, 0.0, 0.0))[:2]
+            compass_mount = (cx, cy)
         kidnaps = [
             KidnapMark(int(k["t_ns"]), (float(k["to"][0]), float(k["to"][1]), float(k["to"][2])))
             for k in json.loads(meta.get("kidnaps", "[]"))
@@ -798,7 +869,7 @@ def load_simulation(path: str | Path) -> SimulationRecord:
             duration_s=_meta_float(meta, "duration_s", 0.0),
             grid=grid,
             sonar=setup,
-            compass_mount=(cx, cy),
+            compass_mount=compass_mount,
             gt_t_ns=gt["t_ns"],
             gt_pose=_xy_yaw(gt),
             odom_t_ns=od["t_ns"],
@@ -828,6 +899,9 @@ def load_localization(path: str | Path) -> LocalizationRecord:
         )
         if not np.array_equal(base_o["t_ns"], base_c["t_ns"]):
             raise CorruptLogError(r.path, "the two baseline topics are not stamped alike")
+        for topic, c in ((T.LOCALIZATION_POSE, pose), (T.BASELINE_ODOMETRY_POSE, base_o),
+                         (T.BASELINE_COMPASS_POSE, base_c)):
+            _require_finite(r.path, topic, c, ("x", "y", "qx", "qy", "qz", "qw"))
 
         counts: list[int] = []
         hyp: list[np.ndarray] = []

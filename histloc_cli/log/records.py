@@ -48,7 +48,7 @@ class SimulationRecord:
     duration_s: float
     grid: GridMap  # the world map (/map)
     sonar: SonarSetup
-    compass_mount: tuple[float, float]  # x [m], y [m] of compass_link in base_link
+    compass_mount: tuple[float, float] | None  # x [m], y [m] of compass_link in base_link; None: no compass
     gt_t_ns: np.ndarray  # int64 (N,)  /ground_truth/pose
     gt_pose: np.ndarray  # float64 (N, 3) frame map
     odom_t_ns: np.ndarray  # int64 (M,)  /odom and /tf (odom -> base_link)

@@ -360,7 +360,13 @@ def write_parts_atomically(path: str | Path, parts: Iterable[bytes | memoryview]
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"cannot write the log: folder {folder} does not exist", file=p)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
+    from histloc_cli.errors import OutputError  # pid in the name, OSError as one line: issue 11
+    from histloc_cli.tempnames import temp_prefix
+
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(p.name), suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"could not write: {exc.strerror}", file=p) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             for part in parts:
@@ -369,8 +375,10 @@ def write_parts_atomically(path: str | Path, parts: Iterable[bytes | memoryview]
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the log the usual permissions
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OutputError(f"could not write: {exc.strerror}", file=p) from None
         raise
 
 
@@ -495,7 +503,11 @@ def simulation_metadata(record: SimulationRecord) -> dict[str, str]:
         "sonar_beam_width_rad": _f(s.beam_width_rad),
         "sonar_range_min_m": _f(s.range_min_m),
         "sonar_range_max_m": _f(s.range_max_m),
-        "compass_mount": json.dumps([float(v) for v in record.compass_mount], separators=(",", ":")),
+        # null: the robot has no compass (no /compass/heading, no compass_link)
+        "compass_mount": json.dumps(
+            None if record.compass_mount is None else [float(v) for v in record.compass_mount],
+            separators=(",", ":"),
+        ),
     }
     return _merge_metadata(meta, record.metadata)
 
@@ -511,14 +523,15 @@ def _tf_static_message(record: SimulationRecord, t0: int) -> bytes:
                 stamp, sonar_frame(i), cdr.Transform(cdr.Vector3(x, y, 0.0), cdr.quaternion_from_yaw(yaw))
             )
         )
-    cx, cy = (float(v) for v in record.compass_mount)
-    transforms.append(
-        cdr.TransformStamped(
-            stamp,
-            T.COMPASS_FRAME,
-            cdr.Transform(cdr.Vector3(cx, cy, 0.0), cdr.Quaternion(0.0, 0.0, 0.0, 1.0)),
+    if record.compass_mount is not None:
+        cx, cy = (float(v) for v in record.compass_mount)
+        transforms.append(
+            cdr.TransformStamped(
+                stamp,
+                T.COMPASS_FRAME,
+                cdr.Transform(cdr.Vector3(cx, cy, 0.0), cdr.Quaternion(0.0, 0.0, 0.0, 1.0)),
+            )
         )
-    )
     return cdr.encode(T.TF_MESSAGE, cdr.TFMessage(tuple(transforms)))
 
 
@@ -540,7 +553,11 @@ def build_simulation(record: SimulationRecord) -> McapBuilder:
 
     t0 = _start_time([gt_t, od_t, so_t, co_t])
     b = McapBuilder()
-    ch = {topic: b.add_channel(topic, msgtype) for topic, msgtype in T.SIMULATION_TOPICS.items()}
+    ch = {
+        topic: b.add_channel(topic, msgtype)
+        for topic, msgtype in T.SIMULATION_TOPICS.items()
+        if record.compass_mount is not None or topic != T.COMPASS_HEADING  # no compass: no topic
+    }
     b.add_messages(ch[T.TF_STATIC], [t0], [_tf_static_message(record, t0)])
     b.add_messages(ch[T.MAP], [t0], [_map_message(record.grid, t0)])
     b.add_rows(
@@ -575,7 +592,10 @@ def build_simulation(record: SimulationRecord) -> McapBuilder:
             prefix=_MSG_PREFIX,
         )
         b.add_rows(ch[T.SONAR_RANGE], so_t[sel], rows, sequence=sel)
-    b.add_rows(ch[T.COMPASS_HEADING], co_t, cdr.float64_rows(co_h, prefix=_MSG_PREFIX))
+    if T.COMPASS_HEADING in ch:
+        b.add_rows(ch[T.COMPASS_HEADING], co_t, cdr.float64_rows(co_h, prefix=_MSG_PREFIX))
+    elif co_t.size:
+        raise ValueError("record field compass_t_ns: a record without compass (compass_mount None) has none")
     b.add_metadata(T.METADATA_NAME, simulation_metadata(record))
     b.add_attachment(T.SCENARIO_ATTACHMENT, T.YAML_MEDIA_TYPE, record.scenario_yaml.encode("utf-8"))
     return b

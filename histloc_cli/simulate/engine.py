@@ -1,19 +1,28 @@
 """The simulation: a scenario in, a :class:`~histloc_cli.log.records.SimulationRecord` out.
 
 Stages, all randomness drawn first from one ``numpy.random.Generator(PCG64(seed))`` in a fixed order
-(odometry slip ``(N, 2)``, sonar range noise ``(K,)``, sonar uniforms ``(K, 4)``, compass ``(C, 2)``), so
-the same scenario and seed give the same record, and switching an effect off changes nothing else:
+(odometry slip ``(N, 2)``, sonar range noise ``(K,)``, sonar uniforms ``(K, 4)``, compass ``(C, 2)``; no
+compass: ``C = 0``), so the same scenario and seed give the same record, and switching an effect off
+changes nothing else. A random odometry frame offset comes from a generator of its own
+(:func:`odometry_frame_offset`), so it leaves those draws as they are:
 
-1. *check* the scenario against the map: start, goals and kidnap targets must be places the robot's body
-   fits, with the navigation's clearance, and reachable from the start (:func:`check_scenario`);
+0. *world*: the map with the scenario's ``world_changes`` applied (:mod:`~histloc_cli.simulate.changes`)
+   is what the sonar, the collisions and the navigation use; the record keeps the original map (``/map``);
+1. *check* the scenario against the world: start, goals and kidnap targets must be places the robot's body
+   fits, with the navigation's clearance, and reachable from the start; no box may cover them, and every
+   person's path must lie inside the map, clear of walls, with nobody standing on the start
+   (:func:`check_scenario`);
 2. *drive* (:func:`_drive`, numba): physics steps of ``1 / rates.physics_hz``; each step applies the
    kidnaps due; every control period (:data:`~histloc_cli.simulate.motion.CONTROL_PERIOD_S`) and after a
    kidnap or a new goal the driver (re)plans if needed, takes a carrot from the navigation function and
    steers; then the step limits the velocity, refuses moves into walls, integrates the true pose and the
    odometry, and writes every requested sample time inside the step (ground truth, odometry, sonar
-   firings, compass readings; one merged, sorted schedule) with the exact pose at that time. It runs in
-   chunks so ``progress`` can be reported;
-3. *sonar* (:mod:`~histloc_cli.simulate.sonar`): every firing from the true pose at its own time;
+   firings, compass readings; one merged, sorted schedule) with the exact pose at that time. Moves toward
+   a person in the way are refused too (:mod:`~histloc_cli.simulate.people`). The odometry is integrated
+   in frame ``odom``, starting at the start pose seen from that frame. It runs in chunks so ``progress``
+   can be reported;
+3. *sonar* (:mod:`~histloc_cli.simulate.sonar`): every firing from the true pose at its own time, with the
+   people where they are then;
 4. *compass* (:mod:`~histloc_cli.simulate.compass`);
 5. *events*: messages of failed sensors are dropped; kidnaps are listed in the record.
 
@@ -23,6 +32,7 @@ sees the state after that step's kidnaps. Stamps in the record are ``EPOCH_NS + 
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -34,7 +44,16 @@ from histloc_cli.errors import ScenarioError
 from histloc_cli.jit import njit
 from histloc_cli.log.records import EPOCH_NS, KidnapMark, SimulationRecord, SonarSetup
 from histloc_cli.maps import GridMap, load_map
-from histloc_cli.scenario import KidnapEvent, LoadedScenario, Scenario, SensorFailureEvent
+from histloc_cli.scenario import (
+    ODOM_FRAME_RANDOM_XY_M,
+    BoxChange,
+    KidnapEvent,
+    LoadedScenario,
+    Pose2D,
+    Scenario,
+    SensorFailureEvent,
+)
+from histloc_cli.simulate.changes import apply_world_changes, change_cells
 from histloc_cli.simulate.compass import CompassModel, compass_headings
 from histloc_cli.simulate.motion import (
     CONTROL_PERIOD_S,
@@ -52,6 +71,8 @@ from histloc_cli.simulate.navigation import (
     build_navigation_grid,
 )
 from histloc_cli.simulate.odometry import WheelModel, _odometry_increment
+from histloc_cli.simulate.people import PeopleTracks, _people_block, people_positions
+from histloc_cli.simulate.raycast import cast_rays
 from histloc_cli.simulate.sonar import N_UNIFORMS, SonarModel, fire_sonars
 from histloc_cli.simulate.world import World, _body_overlaps, body_overlaps, build_world
 
@@ -61,13 +82,27 @@ from histloc_cli.simulate.world import World, _body_overlaps, body_overlaps, bui
 # Dijkstra per replan. 10 (1 m of path at 0.1 m cells) is the safety margin.
 REPLAN_MARGIN_CELLS = 10.0
 PROGRESS_CHUNKS = 24  # the drive loop reports progress this many times
+#: ``spawn_key`` of the seed sequence (from the run's seed) that draws a random odometry frame offset: a
+#: stream of its own, apart from the one generator of slip, sonar and compass draws.
+ODOM_FRAME_SPAWN_KEY = 1
 
 # drive state: float slots
 _X, _Y, _TH, _V, _W, _OX, _OY, _OTH, _OV, _OW, _DIST, _V_CMD, _W_CMD = range(13)
 _N_FLOAT_STATE = 13
 # drive state: integer slots
-_GOAL, _SAMPLE, _KIDNAP, _NAV_VALID, _STALLS, _REPLANS, _GOALS_REACHED, _LOST_STEPS, _N_TOUCHED = range(9)
-_N_INT_STATE = 9
+(
+    _GOAL,
+    _SAMPLE,
+    _KIDNAP,
+    _NAV_VALID,
+    _STALLS,
+    _REPLANS,
+    _GOALS_REACHED,
+    _LOST_STEPS,
+    _N_TOUCHED,
+    _PEOPLE_STOPS,
+) = range(10)
+_N_INT_STATE = 10
 
 
 @njit
@@ -161,6 +196,9 @@ def _drive(
     nav: np.ndarray,
     nav_state: np.ndarray,
     nav_touched: np.ndarray,
+    people_xy: np.ndarray,
+    people_radius_m: np.ndarray,
+    people_reach_m: float,
 ) -> None:
     """Physics steps ``step_begin .. step_end - 1`` of ``n_steps`` (module docstring, stage 2).
 
@@ -169,8 +207,11 @@ def _drive(
     ``kidnap_step`` int64 (J,) sorted, ``kidnap_pose`` float64 (J, 3); ``sample_t_ns`` int64 (S,) sorted,
     relative to t = 0; outputs per sample: ``out_pose`` (S, 3) frame map, ``out_odom_pose`` (S, 3) frame
     odom, ``out_odom_twist`` (S, 2) [m/s, rad/s], ``out_speed_mps`` (S,); ``state`` float64 (13,),
-    ``istate`` int64 (9,) and the navigation buffers ``nav`` float64, ``nav_state`` uint8 and ``nav_touched``
-    int64 (Hn * Wn,) carry the drive from one chunk to the next.
+    ``istate`` int64 (10,) and the navigation buffers ``nav`` float64, ``nav_state`` uint8 and
+    ``nav_touched`` int64 (Hn * Wn,) carry the drive from one chunk to the next. ``people_xy`` float64
+    (n_steps + 1, P, 2): the people's centres at each step boundary; a step that would bring the robot
+    closer than ``people_reach_m + people_radius_m[p]`` to person ``p`` (at the step's end) keeps only its
+    turn (:func:`histloc_cli.simulate.people._people_block`).
     When ``step_end == n_steps`` the samples stamped at the end of the last step are written too.
     """
     dt_s = dt_ns * 1e-9
@@ -312,6 +353,15 @@ def _drive(
             v = 0.0
             istate[_STALLS] += 1
             nx, ny, nth = _advance_pose(x, y, th, 0.0, w, dt_s)
+        # --- no move towards a person in the way (people the navigation does not know)
+        if (
+            v != 0.0
+            and people_xy.shape[1] > 0
+            and _people_block(people_xy[i + 1], people_radius_m, people_reach_m, x, y, nx, ny)
+        ):
+            v = 0.0
+            istate[_PEOPLE_STOPS] += 1
+            nx, ny, nth = _advance_pose(x, y, th, 0.0, w, dt_s)
         # --- odometry of this step
         ds, dth = _odometry_increment(
             v,
@@ -425,7 +475,11 @@ def make_schedule(scenario: Scenario) -> Schedule:
         odom_t_ns=sample_times_ns(duration_ns, scenario.rates.odom_hz),
         firing_t_ns=firing_t,
         firing_transducer=order[np.arange(firing_t.shape[0]) % order.shape[0]],
-        compass_t_ns=sample_times_ns(duration_ns, scenario.robot.compass.rate_hz),
+        compass_t_ns=(
+            sample_times_ns(duration_ns, scenario.robot.compass.rate_hz)
+            if scenario.robot.compass is not None
+            else np.zeros(0, dtype=np.int64)
+        ),
     )
 
 
@@ -478,6 +532,13 @@ def prepare(grid: GridMap, scenario: Scenario) -> tuple[World, NavigationGrid]:
     return hit
 
 
+def prepare_world(grid: GridMap, scenario: Scenario) -> tuple[World, NavigationGrid]:
+    """:func:`prepare` for the simulated world: ``grid`` (the map, ``/map``) with the scenario's
+    ``world_changes`` applied (:func:`histloc_cli.simulate.changes.apply_world_changes`). What
+    :func:`simulate` and ``histloc validate`` check the scenario against."""
+    return prepare(apply_world_changes(grid, scenario.world_changes), scenario)
+
+
 def _place_problem(
     world: World, nav_grid: NavigationGrid, x_m: float, y_m: float, radius_m: float
 ) -> str | None:
@@ -499,8 +560,11 @@ def _place_problem(
 
 
 def check_scenario(loaded: LoadedScenario, world: World, nav_grid: NavigationGrid) -> None:
-    """Raise :class:`ScenarioError` (naming ``start``, ``goals[i]`` or ``events[i]...``) unless the start,
-    every goal and every kidnap target are free places reachable from the start, and events lie in the run."""
+    """Raise :class:`ScenarioError` (naming ``start``, ``goals[i]``, ``events[i]...``, ``world_changes[i]``
+    or ``people[i].path[j]``) unless the start, every goal and every kidnap target are free places reachable
+    from the start in the changed world and no box covers them, events lie in the run (and a failing
+    compass exists), and the people walk inside the map, clear of walls, none on the robot at t = 0.
+    ``world``/``nav_grid``: built from the map with ``world_changes`` applied."""
     sc = loaded.scenario
     radius = sc.robot.radius_m
 
@@ -509,14 +573,21 @@ def check_scenario(loaded: LoadedScenario, world: World, nav_grid: NavigationGri
         return ScenarioError(message, file=loaded.path, field=field, line=line, column=column)
 
     where = f"({sc.start.x_m:g}, {sc.start.y_m:g})"
-    problem = _place_problem(world, nav_grid, sc.start.x_m, sc.start.y_m, radius)
-    if problem is not None:
-        raise fail("start", f"the start {where} {problem}")
-    start_cell = nav_grid.cell_of(sc.start.x_m, sc.start.y_m)
-    start_component = nav_grid.components[start_cell]
     targets: list[tuple[str, str, float, float]] = [
         (f"goals[{i}]", "goal", g.x_m, g.y_m) for i, g in enumerate(sc.goals)
     ]
+    targets += [
+        (f"events[{i}].to", "kidnap target", ev.to.x_m, ev.to.y_m)
+        for i, ev in enumerate(sc.events)
+        if isinstance(ev, KidnapEvent)
+    ]
+    _check_world_changes(sc, world, [("start", "start", sc.start.x_m, sc.start.y_m), *targets], fail)
+    problem = _place_problem(world, nav_grid, sc.start.x_m, sc.start.y_m, radius)
+    if problem is not None:
+        raise fail("start", f"the start {where} {problem}")
+    _check_people(sc, world, fail)
+    start_cell = nav_grid.cell_of(sc.start.x_m, sc.start.y_m)
+    start_component = nav_grid.components[start_cell]
     for i, ev in enumerate(sc.events):
         if ev.time_s > sc.duration_s:
             raise fail(
@@ -524,9 +595,9 @@ def check_scenario(loaded: LoadedScenario, world: World, nav_grid: NavigationGri
                 f"the event at {ev.time_s:g} s lies after the end of the run "
                 f"(duration_s = {sc.duration_s:g})",
             )
-        if isinstance(ev, KidnapEvent):
-            targets.append((f"events[{i}].to", "kidnap target", ev.to.x_m, ev.to.y_m))
-        elif isinstance(ev, SensorFailureEvent) and ev.sensor.startswith("sonar_"):
+        if isinstance(ev, SensorFailureEvent) and ev.sensor == "compass" and sc.robot.compass is None:
+            raise fail(f"events[{i}].sensor", "the robot has no compass (robot.compass is null) to fail")
+        if isinstance(ev, SensorFailureEvent) and ev.sensor.startswith("sonar_"):
             n = len(sc.robot.sonar.transducers)
             if int(ev.sensor[6:]) >= n:
                 raise fail(
@@ -543,6 +614,135 @@ def check_scenario(loaded: LoadedScenario, world: World, nav_grid: NavigationGri
                 f"the {what} ({x:g}, {y:g}) cannot be reached from the start {where}: no path keeps "
                 f"{nav_grid.min_clearance_m:g} m (robot.radius_m + navigation.clearance_m) from walls",
             )
+
+
+def _disc_meets_cells(
+    grid: GridMap, rows: np.ndarray, cols: np.ndarray, x_m: float, y_m: float, radius_m: float
+) -> bool:
+    """True if a disc of ``radius_m`` at ``(x, y)`` [m, frame map] overlaps one of the cells ``(rows[i],
+    cols[i])`` (int arrays) of ``grid`` (distance from the centre to the cell's square below the radius)."""
+    if rows.size == 0:
+        return False
+    res = grid.resolution_m
+    x_lo = grid.origin_x_m + cols * res
+    y_lo = grid.origin_y_m + rows * res
+    dx = np.maximum(np.maximum(x_lo - x_m, 0.0), x_m - (x_lo + res))
+    dy = np.maximum(np.maximum(y_lo - y_m, 0.0), y_m - (y_lo + res))
+    return bool((dx * dx + dy * dy < radius_m * radius_m).any())
+
+
+def _check_world_changes(
+    sc: Scenario,
+    world: World,
+    places: list[tuple[str, str, float, float]],
+    fail: Callable[[str, str], ScenarioError],
+) -> None:
+    """Every box covers at least one cell and none of ``places`` (field, what, x, y): the start, goals and
+    kidnap targets, with the robot's body radius."""
+    g = world.grid
+    for i, change in enumerate(sc.world_changes):
+        if not isinstance(change, BoxChange):
+            continue
+        rows, cols = change_cells(g, change)
+        field = f"world_changes[{i}]"
+        if rows.size == 0:
+            raise fail(
+                field,
+                f"the box at ({change.x_m:g}, {change.y_m:g}) covers no cell centre of the map (it lies "
+                f"outside the map or is smaller than its {g.resolution_m:g} m cells)",
+            )
+        for _, what, x, y in places:
+            if _disc_meets_cells(g, rows, cols, x, y, sc.robot.radius_m):
+                raise fail(
+                    field,
+                    f"the box at ({change.x_m:g}, {change.y_m:g}) covers the {what} ({x:g}, {y:g}) "
+                    f"(robot.radius_m = {sc.robot.radius_m:g} m)",
+                )
+
+
+def _check_people(sc: Scenario, world: World, fail: Callable[[str, str], ScenarioError]) -> None:
+    """Every person's waypoints lie inside the map and outside walls, each leg of the path (and the closing
+    leg of a loop) crosses no wall, and nobody stands on the robot at the start."""
+    g = world.grid
+    x0, y0 = g.origin_x_m, g.origin_y_m
+    x1, y1 = x0 + g.width * g.resolution_m, y0 + g.height * g.resolution_m
+    for i, person in enumerate(sc.people):
+        path = [(w.x_m, w.y_m) for w in person.path]
+        for j, (x, y) in enumerate(path):
+            field = f"people[{i}].path[{j}]"
+            if not (x0 <= x < x1 and y0 <= y < y1):
+                raise fail(
+                    field,
+                    f"the waypoint ({x:g}, {y:g}) lies outside the map, which spans x {x0:g}..{x1:g} m "
+                    f"and y {y0:g}..{y1:g} m",
+                )
+            col = int(math.floor((x - x0) / g.resolution_m))
+            row = int(math.floor((y - y0) / g.resolution_m))
+            if world.occupied[row, col]:
+                raise fail(field, f"the waypoint ({x:g}, {y:g}) lies inside a wall")
+        legs = list(range(len(path) - 1))
+        if person.loop and len(path) > 2:
+            legs.append(len(path) - 1)  # the closing leg back to the first waypoint
+        for j in legs:
+            (ax, ay), (bx, by) = path[j], path[(j + 1) % len(path)]
+            length = math.hypot(bx - ax, by - ay)
+            if not length > 0.0:
+                continue
+            r, _ = cast_rays(
+                g,
+                np.array([ax]),
+                np.array([ay]),
+                np.array([math.atan2(by - ay, bx - ax)]),
+                max_range_m=length,
+                parallel=False,
+                padded=world.padded,
+            )
+            if r[0] < length:
+                hx = ax + float(r[0]) * (bx - ax) / length
+                hy = ay + float(r[0]) * (by - ay) / length
+                raise fail(
+                    f"people[{i}].path[{(j + 1) % len(path)}]",
+                    f"the walk from ({ax:g}, {ay:g}) to ({bx:g}, {by:g}) crosses a wall at "
+                    f"({hx:.2f}, {hy:.2f})",
+                )
+        gap = math.hypot(path[0][0] - sc.start.x_m, path[0][1] - sc.start.y_m)
+        if gap < person.radius_m + sc.robot.radius_m:
+            raise fail(
+                f"people[{i}].path[0]",
+                f"the person (radius {person.radius_m:g} m) stands at ({path[0][0]:g}, {path[0][1]:g}) at "
+                f"t = 0, on the robot at the start ({sc.start.x_m:g}, {sc.start.y_m:g}; robot.radius_m = "
+                f"{sc.robot.radius_m:g} m)",
+            )
+
+
+def odometry_frame_offset(scenario: Scenario, seed: int) -> tuple[float, float, float]:
+    """The pose ``(x [m], y [m], yaw [rad])`` of frame ``odom`` in frame ``map`` for this run
+    (:class:`histloc_cli.scenario.OdometryFrame`): ``random`` draws x, y uniform in
+    ``+-ODOM_FRAME_RANDOM_XY_M`` and yaw uniform in [-pi, pi) from
+    ``PCG64(SeedSequence(seed, spawn_key=(ODOM_FRAME_SPAWN_KEY,)))``, a stream of its own."""
+    offset = scenario.robot.odometry.frame_offset
+    if offset == "start":
+        return scenario.start.x_m, scenario.start.y_m, _wrap(scenario.start.yaw_rad)
+    if isinstance(offset, Pose2D):
+        return offset.x_m, offset.y_m, _wrap(offset.yaw_rad)
+    rng = np.random.Generator(
+        np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(ODOM_FRAME_SPAWN_KEY,)))
+    )
+    x, y = rng.uniform(-ODOM_FRAME_RANDOM_XY_M, ODOM_FRAME_RANDOM_XY_M, 2)
+    yaw = rng.uniform(-math.pi, math.pi)
+    return float(x), float(y), float(yaw)
+
+
+def pose_in_frame(
+    pose: tuple[float, float, float], frame: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """``pose`` (x, y, yaw [rad], frame map) seen from ``frame`` (its pose in map): ``frame^-1 * pose``,
+    yaw wrapped into (-pi, pi]. ``pose_in_frame(p, p) == (0, 0, 0)`` exactly."""
+    dx = pose[0] - frame[0]
+    dy = pose[1] - frame[1]
+    c = math.cos(frame[2])
+    s = math.sin(frame[2])
+    return c * dx + s * dy, -s * dx + c * dy, _wrap(pose[2] - frame[2])
 
 
 def _position(text: str, field: str) -> tuple[int | None, int | None]:
@@ -577,12 +777,19 @@ def simulate(
     """Run ``loaded`` and return everything the log holds (module docstring). ``seed`` overrides the
     scenario's; ``progress(fraction)`` is called a few dozen times with fractions rising to 1.0."""
     sc = loaded.scenario
+    if sc.recorded is not None:  # nothing to simulate: histloc regress replays it (histloc_cli.recorded)
+        raise ScenarioError(
+            "this scenario replays a recorded log; run it with histloc regress, or import the log with "
+            "histloc import carmen and localize that",
+            file=loaded.path,
+            field="recorded",
+        )
     run_seed = int(seed if seed is not None else sc.seed)
     if run_seed < 0:
         raise ScenarioError(f"the seed must be >= 0, got {run_seed}", file=loaded.path, field="seed")
     report = progress if progress is not None else (lambda fraction: None)
     grid = load_map_cached(loaded.map_path())
-    world, nav_grid = prepare(grid, sc)
+    world, nav_grid = prepare_world(grid, sc)
     check_scenario(loaded, world, nav_grid)
     report(0.02)
 
@@ -628,8 +835,14 @@ def simulate(
     out_odom = np.zeros((n_samples, 3))
     out_twist = np.zeros((n_samples, 2))
     out_speed = np.zeros(n_samples)
+    start = (sc.start.x_m, sc.start.y_m, _wrap(sc.start.yaw_rad))
+    odom_frame = odometry_frame_offset(sc, run_seed)
     state = np.zeros(_N_FLOAT_STATE)
-    state[_X], state[_Y], state[_TH] = sc.start.x_m, sc.start.y_m, _wrap(sc.start.yaw_rad)
+    state[_X], state[_Y], state[_TH] = start
+    state[_OX], state[_OY], state[_OTH] = pose_in_frame(start, odom_frame)
+    people = PeopleTracks.from_config(sc.people)
+    people_step = people_positions(people, np.arange(schedule.n_steps + 1) * (schedule.dt_ns * 1e-9))
+    people_fire = people_positions(people, schedule.firing_t_ns * 1e-9)
     istate = np.zeros(_N_INT_STATE, dtype=np.int64)
     nav = np.full(nav_grid.cost.size, np.inf)
     nav_state = np.zeros(nav_grid.cost.size, dtype=np.uint8)
@@ -684,6 +897,9 @@ def simulate(
             nav,
             nav_state,
             nav_touched,
+            people_step,
+            people.radius_m,
+            robot.radius_m + sc.navigation.clearance_m,
         )
         report(0.02 + 0.78 * float(end) / schedule.n_steps)
 
@@ -701,10 +917,15 @@ def simulate(
         z_range=sonar_z,
         u=sonar_u,
         parallel=False,
+        people_xy=people_fire,
+        people_radius_m=people.radius_m,
     )
     report(0.92)
+    mount = robot.compass
     compass_model = CompassModel.from_config(
-        sc.noise.compass, mount_x_m=robot.compass.x_m, mount_y_m=robot.compass.y_m
+        sc.noise.compass,
+        mount_x_m=mount.x_m if mount is not None else 0.0,
+        mount_y_m=mount.y_m if mount is not None else 0.0,
     )
     heading = compass_headings(compass_model, out_pose[idx_compass], out_speed[idx_compass], z=compass_z)
     report(0.96)
@@ -738,7 +959,7 @@ def simulate(
             range_min_m=sonar_model.range_min_m,
             range_max_m=sonar_model.range_max_m,
         ),
-        compass_mount=(float(robot.compass.x_m), float(robot.compass.y_m)),
+        compass_mount=(float(mount.x_m), float(mount.y_m)) if mount is not None else None,
         gt_t_ns=EPOCH_NS + schedule.gt_t_ns,
         gt_pose=np.ascontiguousarray(out_pose[idx_gt]),
         odom_t_ns=EPOCH_NS + schedule.odom_t_ns,
@@ -756,6 +977,9 @@ def simulate(
             "sim_replans": str(int(istate[_REPLANS])),
             "sim_stall_steps": str(int(istate[_STALLS])),
             "sim_lost_steps": str(int(istate[_LOST_STEPS])),
+            "sim_people_stop_steps": str(int(istate[_PEOPLE_STOPS])),
+            # pose of frame odom in frame map [x m, y m, yaw rad]: for debugging; nothing reads it
+            "odom_frame_offset": json.dumps([float(v) for v in odom_frame], separators=(",", ":")),
         },
     )
     report(1.0)

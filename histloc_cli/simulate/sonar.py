@@ -14,7 +14,11 @@ cast on the map (:mod:`histloc_cli.simulate.raycast`) up to ``range_max_m``. The
    is the shortest returning ray. If no ray returns but some ray hit, the echo is lost (``+inf``), except
    with ``multipath_probability`` it comes back the long way: the nearest ray is mirrored at the face it
    hit and cast on, and the reading is the total path ``r_1 + r_2`` (if that is within range). With
-   ``noise.sonar.specular.enabled: false`` every ray returns (the reading is the nearest hit);
+   ``noise.sonar.specular.enabled: false`` every ray returns (the reading is the nearest hit). People
+   (:mod:`~histloc_cli.simulate.people`) are circles at their positions at the firing's time: a ray's hit
+   is the nearer of the grid hit and the nearest circle hit, a circle's normal points from its centre
+   through the hit point, and a multipath ray leaving a circle is mirrored at its tangent
+   (``d - 2 (d . n) n``); a second leg meets grid and people alike;
 4. *range noise* (``noise.sonar.range``): Gaussian with standard deviation
    ``sigma_m + sigma_fraction * r``;
 5. readings beyond ``range_max_m`` (nothing in range, or pushed there by noise) are ``+inf``, readings
@@ -35,6 +39,7 @@ import numpy as np
 
 from histloc_cli.jit import njit, njit_parallel
 from histloc_cli.scenario import SonarConfig, SonarNoise
+from histloc_cli.simulate.people import _cast_people
 from histloc_cli.simulate.raycast import FACE_X, FACE_Y, _cast_ray
 
 U_DROPOUT = 0
@@ -61,16 +66,23 @@ def _echo_range(
     cos_critical: float,
     multipath_probability: float,
     u_multipath: float,
+    people_xy: np.ndarray,
+    people_radius_m: np.ndarray,
 ) -> float:
     """Noise-free echo range [m] of one cone (step 3 of the module docstring); ``inf`` if none.
 
-    ``ray_offsets_rad``: float64 (R,) ray directions relative to the transducer axis.
+    ``ray_offsets_rad``: float64 (R,) ray directions relative to the transducer axis; ``people_xy``
+    float64 (P, 2) and ``people_radius_m`` (P,): the people at the firing's time (P may be 0).
     """
+    with_people = people_xy.shape[0] > 0
     best = math.inf
     nearest = math.inf
     nearest_axis = -1
     nearest_dx = 0.0
     nearest_dy = 0.0
+    nearest_person = False
+    nearest_nx = 0.0
+    nearest_ny = 0.0
     for k in range(ray_offsets_rad.shape[0]):
         angle = sensor_yaw_rad + ray_offsets_rad[k]
         dx = math.cos(angle)
@@ -88,6 +100,17 @@ def _echo_range(
             dy,
             range_max_m,
         )
+        person = False
+        p_cos = 1.0
+        p_nx = 0.0
+        p_ny = 0.0
+        if with_people:
+            rp, p_cos, p_nx, p_ny = _cast_people(
+                people_xy, people_radius_m, sensor_x_m, sensor_y_m, dx, dy, range_max_m
+            )
+            if rp < r:
+                r = rp
+                person = True
         if not r < math.inf:
             continue
         if r < nearest:
@@ -95,9 +118,14 @@ def _echo_range(
             nearest_axis = axis
             nearest_dx = dx
             nearest_dy = dy
+            nearest_person = person
+            nearest_nx = p_nx
+            nearest_ny = p_ny
         returns = True
         if specular_enabled:
-            if axis == FACE_X:
+            if person:
+                returns = p_cos >= cos_critical
+            elif axis == FACE_X:
                 returns = abs(dx) >= cos_critical
             elif axis == FACE_Y:
                 returns = abs(dy) >= cos_critical
@@ -107,16 +135,24 @@ def _echo_range(
         return best
     if not u_multipath < multipath_probability:
         return math.inf
-    # the nearest ray, mirrored at the face it hit, from just in front of that face
+    # the nearest ray, mirrored at the face (or the person's tangent) it hit, from just in front of it
     back = 1e-6 * resolution_m
     hx = sensor_x_m + (nearest - back) * nearest_dx
     hy = sensor_y_m + (nearest - back) * nearest_dy
-    rx = -nearest_dx if nearest_axis == FACE_X else nearest_dx
-    ry = -nearest_dy if nearest_axis == FACE_Y else nearest_dy
+    if nearest_person:
+        dot = nearest_dx * nearest_nx + nearest_dy * nearest_ny
+        rx = nearest_dx - 2.0 * dot * nearest_nx
+        ry = nearest_dy - 2.0 * dot * nearest_ny
+    else:
+        rx = -nearest_dx if nearest_axis == FACE_X else nearest_dx
+        ry = -nearest_dy if nearest_axis == FACE_Y else nearest_dy
     left = range_max_m - nearest
     if not left > 0.0:
         return math.inf
     r2, _ = _cast_ray(occupied, width, height, resolution_m, origin_x_m, origin_y_m, hx, hy, rx, ry, left)
+    if with_people:
+        rp, _, _, _ = _cast_people(people_xy, people_radius_m, hx, hy, rx, ry, left)
+        r2 = min(r2, rp)
     return nearest + r2
 
 
@@ -145,10 +181,12 @@ def _sonar_reading(
     crosstalk_probability: float,
     z_range: float,
     u: np.ndarray,
+    people_xy: np.ndarray,
+    people_radius_m: np.ndarray,
 ) -> float:
     """One firing of ``transducer`` from robot pose ``(x, y, yaw)`` (frame map): the reading [m] or ``inf``
     (module docstring). ``mounts``: float64 (n, 3) ``x, y [m], yaw [rad]`` in base_link; ``u``: float64
-    (4,) uniform draws."""
+    (4,) uniform draws; ``people_xy`` float64 (P, 2) and ``people_radius_m`` (P,) the people then."""
     if u[U_DROPOUT] < dropout_probability:
         return math.inf
     n = mounts.shape[0]
@@ -176,6 +214,8 @@ def _sonar_reading(
         cos_critical,
         multipath_probability,
         u[U_MULTIPATH],
+        people_xy,
+        people_radius_m,
     )
     if not r < math.inf:
         return math.inf
@@ -208,10 +248,13 @@ def _fire_sonars_serial(
     crosstalk_probability: float,
     z_range: np.ndarray,
     u: np.ndarray,
+    people_xy: np.ndarray,
+    people_radius_m: np.ndarray,
     out_range_m: np.ndarray,
 ) -> None:
     """:func:`_sonar_reading` for every firing ``k``: ``pose`` float64 (K, 3), ``transducer`` int64 (K,),
-    ``z_range`` float64 (K,), ``u`` float64 (K, 4), into ``out_range_m`` float64 (K,)."""
+    ``z_range`` float64 (K,), ``u`` float64 (K, 4), ``people_xy`` float64 (K, P, 2) (the people at each
+    firing's time), ``people_radius_m`` float64 (P,), into ``out_range_m`` float64 (K,)."""
     for k in range(pose.shape[0]):
         out_range_m[k] = _sonar_reading(
             occupied,
@@ -237,6 +280,8 @@ def _fire_sonars_serial(
             crosstalk_probability,
             z_range[k],
             u[k],
+            people_xy[k],
+            people_radius_m,
         )
 
 
@@ -263,6 +308,8 @@ def _fire_sonars_parallel(
     crosstalk_probability: float,
     z_range: np.ndarray,
     u: np.ndarray,
+    people_xy: np.ndarray,
+    people_radius_m: np.ndarray,
     out_range_m: np.ndarray,
 ) -> None:
     """As :func:`_fire_sonars_serial`, the firings spread over numba's threads (each firing uses only its
@@ -292,6 +339,8 @@ def _fire_sonars_parallel(
             crosstalk_probability,
             z_range[k],
             u[k],
+            people_xy[k],
+            people_radius_m,
         )
 
 
@@ -348,10 +397,13 @@ def fire_sonars(
     z_range: np.ndarray,
     u: np.ndarray,
     parallel: bool = True,
+    people_xy: np.ndarray | None = None,
+    people_radius_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """float64 (K,): sonar readings [m] (``inf`` = no echo) for firings at robot poses ``pose`` (K, 3,
     frame map) of transducers ``transducer`` (K,), with draws ``z_range`` (K,) and ``u`` (K, 4).
-    ``padded``: :func:`histloc_cli.simulate.raycast.padded_occupancy` of the map."""
+    ``padded``: :func:`histloc_cli.simulate.raycast.padded_occupancy` of the map. ``people_xy`` (K, P, 2)
+    [m, frame map] and ``people_radius_m`` (P,) [m]: people at each firing's time (default: none)."""
     p = np.ascontiguousarray(pose, dtype=np.float64)
     ids = np.ascontiguousarray(transducer, dtype=np.int64)
     z = np.ascontiguousarray(z_range, dtype=np.float64)
@@ -365,6 +417,18 @@ def fire_sonars(
     n = model.mounts.shape[0]
     if k and (ids.min() < 0 or ids.max() >= n):
         raise ValueError(f"transducer indices must lie in 0..{n - 1}")
+    if people_xy is None:
+        people_xy = np.zeros((max(k, 0), 0, 2))
+        people_radius_m = np.zeros(0)
+    pxy = np.ascontiguousarray(people_xy, dtype=np.float64)
+    prad = np.ascontiguousarray(people_radius_m if people_radius_m is not None else [], dtype=np.float64)
+    if pxy.ndim != 3 or pxy.shape[0] != k or pxy.shape[2] != 2 or prad.shape != (pxy.shape[1],):
+        raise ValueError(
+            f"expected people_xy (K, P, 2) with K = {k} and people_radius_m (P,); "
+            f"got {pxy.shape}, {prad.shape}"
+        )
+    if not (np.isfinite(pxy).all() and (prad > 0.0).all()):
+        raise ValueError("people positions must be finite and their radii > 0")
     if padded.dtype != np.uint8 or padded.ndim != 2 or not padded.flags.c_contiguous:
         raise ValueError("padded must be a C-contiguous uint8 (H + 2, W + 2) array (padded_occupancy)")
     out = np.empty(k)
@@ -391,6 +455,8 @@ def fire_sonars(
         model.crosstalk_probability,
         z,
         uu,
+        pxy,
+        prad,
         out,
     )
     return out

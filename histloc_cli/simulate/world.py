@@ -1,7 +1,8 @@
 """The simulated world: the map as the sonar and the robot body meet it.
 
-The world is the scenario's occupancy grid: occupied cells (100) are solid, free and unknown cells are
-empty space (nothing echoes there, nothing blocks the robot), and the robot may not leave the grid. The
+The world is the scenario's occupancy grid with its ``world_changes`` applied
+(:mod:`~histloc_cli.simulate.changes`): occupied cells (100) are solid, free and unknown cells are empty
+space (nothing echoes there, nothing blocks the robot), and the robot may not leave the grid. The
 robot body is a disc of ``robot.radius_m``; it *overlaps* an occupied cell when the distance from its
 centre to the cell's square is below the radius (:func:`_body_overlaps`). The physics step refuses a
 move into overlap (the robot stalls and only turns), which the driver avoids by keeping clear of walls.

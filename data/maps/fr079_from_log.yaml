@@ -1,0 +1,9 @@
+image: fr079_from_log.pgm
+resolution: 0.05
+origin:
+- -25.6
+- -9.25
+- 0.0
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196

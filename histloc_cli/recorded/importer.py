@@ -1,0 +1,300 @@
+"""``histloc import carmen`` as a library call: a raw CARMEN log (and its corrected twin) to a
+:class:`~histloc_cli.recorded.writer.RecordedLog`.
+
+What goes where:
+
+* ``/odom``: the ``ODOM`` lines, as recorded (own frame; sorted by stamp, stable).
+* ``/scan``: the scans of the chosen laser (``front`` by default: ``ROBOTLASER1``, else ``FLASER``, else
+  ``RAWLASER1``), geometry from the line layout, maximum range from ``PARAM robot_front_laser_max``
+  (CARMEN's 80 m otherwise); readings at or beyond it mean "no return".
+* ``/tf_static``: base_link -> laser from ``PARAM robot_frontlaser_offset`` (and the side / angular
+  offsets where the log has them).
+* ``/ground_truth/pose``: with ``truth=CORRECTED``, the corrected poses paired to raw scans by content and
+  carried along odometry between them (:mod:`~histloc_cli.recorded.truth`); without it, ``TRUEPOS`` lines
+  if the raw log has them (simulator logs); else none.
+* with ``sonar_from_laser``: ``/sonar/range`` from :mod:`~histloc_cli.recorded.sonar_from_laser` instead of
+  ``/scan``.
+
+The metadata (``histloc`` record) names each input file (name only, so the bytes do not depend on where
+the files lie), its sha256 and size, the options, the importer version, the counts (scans, odometry,
+truth pairs and how they were found, repaired stamps, skipped line types) and the sensor.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from histloc_cli.errors import InputError
+from histloc_cli.maps import load_map
+from histloc_cli.recorded import IMPORTER_VERSION
+from histloc_cli.recorded import sonar_from_laser as sfl
+from histloc_cli.recorded.carmen import LASER_LINE_TYPES, read_carmen
+from histloc_cli.recorded.truth import (
+    DEFAULT_TOLERANCE_S,
+    carry_truth,
+    corrected_base_poses,
+    pair_scans,
+)
+from histloc_cli.recorded.writer import LaserSeries, RecordedLog, SonarSeries
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", file=path) from None
+    return h.hexdigest()
+
+
+def dataset_name(path: str | Path) -> str:
+    """File name without its log/compression suffixes (``intel.clf.bz2`` -> ``intel``)."""
+    name = Path(path).name
+    for suffix in (".bz2", ".gz", ".clf", ".log", ".bag", ".txt"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return name or Path(path).name
+
+
+def input_record(role: str, path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    return {"role": role, "file": p.name, "sha256": file_sha256(p), "bytes": p.stat().st_size}
+
+
+@dataclass(frozen=True)
+class ImportSummary:
+    """Counts of one import, for the command's one-line report."""
+
+    scans: int
+    odometry: int
+    truth_poses: int
+    truth_paired: int
+    corrected_scans: int
+    repaired_stamps: int
+    skipped: dict[str, int]
+    sonars: int  # pseudo-sonar transducers covered (0 without --sonar-from-laser)
+
+    def describe(self) -> str:
+        parts = [f"{self.scans} scans", f"{self.odometry} odometry messages"]
+        if self.corrected_scans:
+            parts.append(
+                f"truth: {self.truth_paired} of {self.corrected_scans} corrected scans paired, "
+                f"{self.truth_poses} poses"
+            )
+        elif self.truth_poses:
+            parts.append(f"truth: {self.truth_poses} TRUEPOS poses")
+        if self.sonars:
+            parts.append(f"{self.sonars} pseudo-sonars")
+        if self.repaired_stamps:
+            parts.append(f"{self.repaired_stamps} stamps repaired")
+        if self.skipped:
+            parts.append("skipped " + ", ".join(f"{n} {k}" for k, n in self.skipped.items()))
+        return "; ".join(parts)
+
+
+def _interp_pose(t_query: np.ndarray, t: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Planar poses at ``t_query`` by linear interpolation (yaw unwrapped), held at the ends."""
+    base = int(t[0])
+    tq = (t_query - base).astype(np.float64)
+    tt = (t - base).astype(np.float64)
+    out = np.empty((tq.size, 3))
+    out[:, 0] = np.interp(tq, tt, pose[:, 0])
+    out[:, 1] = np.interp(tq, tt, pose[:, 1])
+    yaw = np.interp(tq, tt, np.unwrap(pose[:, 2]))
+    out[:, 2] = np.remainder(yaw + math.pi, 2 * math.pi) - math.pi
+    return out
+
+
+def import_carmen(
+    raw_path: str | Path,
+    *,
+    truth_path: str | Path | None = None,
+    map_path: str | Path | None = None,
+    sonar_from_laser: bool = False,
+    laser: str = "front",
+    pair_tolerance_s: float = DEFAULT_TOLERANCE_S,
+) -> tuple[RecordedLog, ImportSummary]:
+    """Read ``raw_path`` (and ``truth_path``, ``map_path``) into a :class:`RecordedLog` (module docstring)."""
+    if laser not in LASER_LINE_TYPES:
+        raise InputError(f"expected one of {', '.join(LASER_LINE_TYPES)}, got {laser!r}", field="--laser")
+    raw_path = Path(raw_path)
+    raw = read_carmen(raw_path)
+    scans = raw.laser(laser)
+    if scans is None:
+        names = "/".join(LASER_LINE_TYPES[laser])
+        raise InputError(f"the log has no {laser} laser lines ({names})", file=raw_path)
+    if raw.odom_t_ns.size < 2:
+        raise InputError(
+            "the log has fewer than two ODOM lines; histloc needs the wheel odometry", file=raw_path
+        )
+    o_order = np.argsort(raw.odom_t_ns, kind="stable")
+    odom_t, odom_pose, odom_twist = raw.odom_t_ns[o_order], raw.odom_pose[o_order], raw.odom_twist[o_order]
+    s_order = np.argsort(scans.t_ns, kind="stable")
+    scan_t = scans.t_ns[s_order]
+    ranges = scans.ranges_m[s_order]
+    robot_pose = scans.robot_pose[s_order]
+    if not np.isfinite(robot_pose).all():  # RAWLASER: no pose in the line
+        robot_pose = _interp_pose(scan_t, odom_t, odom_pose)
+    mount = raw.laser_mount(laser)
+
+    gt_t = np.zeros(0, dtype=np.int64)
+    gt_pose = np.zeros((0, 3))
+    inputs = [input_record("raw", raw_path)]
+    truth_meta: dict[str, str] = {}
+    n_paired = n_corrected = 0
+    if truth_path is not None:
+        truth_path = Path(truth_path)
+        cor = read_carmen(truth_path)
+        inputs.append(input_record("truth", truth_path))
+        cscans = cor.laser(laser)
+        if cscans is None or cscans.n_scans == 0:
+            raise InputError(f"the corrected log has no {laser} laser lines to pair", file=truth_path)
+        pairing = pair_scans(ranges, scan_t, cscans.ranges_m, cscans.t_ns, tolerance_s=pair_tolerance_s)
+        ok = pairing.raw_index >= 0
+        n_paired, n_corrected = pairing.n_paired, cscans.n_scans
+        if n_paired == 0:
+            raise InputError(
+                "no scan of the corrected log matches a raw scan (by range values, nor by time within "
+                f"{pair_tolerance_s} s); is it the corrected log of this raw log?",
+                file=truth_path,
+            )
+        base = corrected_base_poses(cscans.laser_pose[ok], cscans.robot_pose[ok], mount)
+        gt_t, gt_pose = carry_truth(scan_t, robot_pose, pairing.raw_index[ok], base)
+        truth_meta = {
+            "truth_source": "corrected log, paired by range content, carried along odometry between pairs",
+            "truth_paired": str(n_paired),
+            "truth_corrected_scans": str(n_corrected),
+            "truth_paired_by_content": str(pairing.by_content),
+            "truth_paired_by_time": str(pairing.by_time),
+            "truth_clock_offset_ns": str(pairing.clock_offset_ns),
+        }
+    elif raw.truepos_t_ns.size:
+        order = np.argsort(raw.truepos_t_ns, kind="stable")
+        gt_t, gt_pose = raw.truepos_t_ns[order], raw.truepos_pose[order]
+        truth_meta = {"truth_source": "TRUEPOS lines of the raw log"}
+
+    grid = None
+    if map_path is not None:
+        grid = load_map(map_path)
+        inputs.append(input_record("map", map_path))
+        image = _map_image(Path(map_path))
+        if image is not None:
+            inputs.append(input_record("map_image", image))
+
+    scan_series: LaserSeries | None = None
+    sonar_series: SonarSeries | None = None
+    n_sonars = 0
+    a_max = scans.angle_min_rad + (scans.n_beams - 1) * scans.angle_increment_rad
+    if sonar_from_laser:
+        mounts = sfl.pioneer_mounts()
+        covered = sfl.covered_sonars(
+            mounts, laser_mount=mount, angle_min_rad=scans.angle_min_rad, angle_max_rad=a_max
+        )
+        n_sonars = int(covered.size)
+        if n_sonars == 0:
+            raise InputError(
+                "the laser covers none of the Pioneer sonar bearings", field="--sonar-from-laser"
+            )
+        readings = sfl.pseudo_sonar_ranges(
+            ranges,
+            angle_min_rad=scans.angle_min_rad,
+            angle_increment_rad=scans.angle_increment_rad,
+            laser_max_m=scans.max_range_m,
+            laser_mount=mount,
+            sonar_mounts=mounts[covered],
+        )
+        sonar_series = SonarSeries(
+            t_ns=np.repeat(scan_t, n_sonars),
+            sonar_id=np.tile(covered.astype(np.int16), scan_t.size),
+            range_m=readings.reshape(-1).astype(np.float32),
+            mounts=mounts,
+            beam_width_rad=math.radians(sfl.CONE_DEG),
+            range_min_m=sfl.RANGE_MIN_M,
+            range_max_m=sfl.RANGE_MAX_M,
+        )
+        sensor = sfl.SENSOR_DESCRIPTION
+    else:
+        scan_series = LaserSeries(
+            t_ns=scan_t,
+            ranges_m=ranges,
+            angle_min_rad=scans.angle_min_rad,
+            angle_increment_rad=scans.angle_increment_rad,
+            range_min_m=0.0,
+            range_max_m=scans.max_range_m,
+            mount=mount,
+        )
+        sensor = f"laser ({scans.line_type}, {scans.n_beams} beams)"
+
+    options = {
+        "laser": laser,
+        "sonar_from_laser": bool(sonar_from_laser),
+        "pair_tolerance_s": float(pair_tolerance_s),
+        "truth": truth_path is not None,
+        "map": map_path is not None,
+    }
+    metadata = {
+        "source_format": "carmen",
+        "importer_version": IMPORTER_VERSION,
+        "scenario_name": dataset_name(raw_path),
+        "inputs": json.dumps(inputs, separators=(",", ":")),
+        "options": json.dumps(options, sort_keys=True, separators=(",", ":")),
+        "sensor": sensor,
+        "laser_line_type": scans.line_type,
+        "scans": str(scan_t.size),
+        "odometry": str(odom_t.size),
+        "repaired_stamps": str(raw.repaired_stamps),
+        "skipped_lines": json.dumps(raw.skipped, sort_keys=True, separators=(",", ":")),
+        **truth_meta,
+    }
+    if sonar_series is not None:
+        metadata["pseudo_sonar_cone_deg"] = repr(sfl.CONE_DEG)
+    log = RecordedLog(
+        odom_t_ns=odom_t,
+        odom_pose=odom_pose,
+        odom_twist=odom_twist,
+        gt_t_ns=gt_t,
+        gt_pose=gt_pose,
+        scan=scan_series,
+        sonar=sonar_series,
+        grid=grid,
+        metadata=metadata,
+    )
+    summary = ImportSummary(
+        scans=int(scan_t.size),
+        odometry=int(odom_t.size),
+        truth_poses=int(gt_t.size),
+        truth_paired=n_paired,
+        corrected_scans=n_corrected,
+        repaired_stamps=raw.repaired_stamps,
+        skipped=dict(raw.skipped),
+        sonars=n_sonars,
+    )
+    return log, summary
+
+
+def _map_image(map_path: Path) -> Path | None:
+    """The image file a map_server YAML names (for its sha256), or None."""
+    if map_path.suffix.lower() not in (".yaml", ".yml"):
+        return None
+    import yaml
+
+    try:
+        meta = yaml.safe_load(map_path.read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    image = meta.get("image") if isinstance(meta, dict) else None
+    if not isinstance(image, str):
+        return None
+    p = Path(image) if Path(image).is_absolute() else map_path.parent / image
+    return p if p.is_file() else None
+

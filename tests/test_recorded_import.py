@@ -1,0 +1,393 @@
+"""``histloc import carmen`` / ``import rosbag1`` end to end: MCAP round trip (histloc's reader and
+rosbags'), determinism, pseudo-sonar, a ROS 1 bag written by rosbags, a slice of the real Intel log through
+``histloc localize``, and the recorded regression case's windows."""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from naive_recorded import flaser_line, odom_line
+
+from histloc_cli.cli.main import cli
+from histloc_cli.log import topics as T
+from histloc_cli.log.reader import LogReader
+from histloc_cli.recorded import sonar_from_laser as sfl
+from histloc_cli.recorded.importer import import_carmen
+from histloc_cli.recorded.replay import window_bounds
+from histloc_cli.recorded.writer import SCAN, load_recorded, write_recorded
+
+REPO = Path(__file__).resolve().parent.parent
+INTEL = REPO / "data" / "datasets" / "intel"
+INTEL_MAP = REPO / "data" / "maps" / "intel_lab_gfs.yaml"
+SLICE_S = 60.0
+
+
+@pytest.fixture(scope="module")
+def intel_slice(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The first 60 s of the real Intel raw log (bz2) and the corrected lines of the same span (gz)."""
+    out = tmp_path_factory.mktemp("intel")
+    raw_lines: list[str] = []
+    t0 = None
+    with bz2.open(INTEL / "intel.clf.bz2", "rt") as fh:
+        for line in fh:
+            w = line.split()
+            if w and w[0] in ("ODOM", "FLASER"):
+                t = float(w[-3])
+                t0 = t if t0 is None else t0
+                if t - t0 > SLICE_S:
+                    break
+            raw_lines.append(line)
+    cor_lines: list[str] = []
+    with gzip.open(INTEL / "intel-corrected.log.gz", "rt") as fh:
+        for line in fh:
+            w = line.split()
+            if w and w[0] in ("ODOM", "FLASER", "NEFF") and len(w) > 3 and float(w[-3]) > SLICE_S:
+                break
+            cor_lines.append(line)
+    raw = out / "intel60.clf.bz2"
+    raw.write_bytes(bz2.compress("".join(raw_lines).encode()))
+    cor = out / "intel60-corrected.log.gz"
+    cor.write_bytes(gzip.compress("".join(cor_lines).encode(), mtime=0))
+    return raw, cor
+
+
+def _synthetic_log(tmp: Path, y0: float = 0.0) -> Path:
+    """A robot driving along +x at 0.5 m/s for 10 s between walls at y = y0 +- 2 m (FLASER, 180 beams)."""
+    lines = ["PARAM robot_frontlaser_offset 0.1 nohost 0", "PARAM robot_front_laser_max 40.0 nohost 0"]
+    beams = np.radians(np.arange(-90, 90, 1.0))
+    for k in range(51):
+        t = 1000.0 + 0.2 * k
+        x = 0.1 * k
+        s = np.sin(beams)
+        with np.errstate(divide="ignore"):
+            r = np.where(np.abs(s) > 1e-6, 2.0 / np.abs(s), 40.0)
+        r = np.minimum(r, 40.0)
+        lines.append(odom_line(x, y0, 0.0, f"{t:.6f}", tv=0.5))
+        lines.append(flaser_line(r, (x + 0.1, y0, 0.0), (x, y0, 0.0), f"{t + 0.01:.6f}"))
+    p = tmp / "corridor.clf"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_import_round_trip_and_determinism(tmp_path: Path) -> None:
+    raw = _synthetic_log(tmp_path)
+    log, summary = import_carmen(raw, truth_path=raw)  # the log is its own "corrected" log: exact truth
+    assert summary.scans == 51 and summary.truth_paired == 51
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    write_recorded(log, a)
+    write_recorded(import_carmen(raw, truth_path=raw)[0], b)
+    assert a.read_bytes() == b.read_bytes()
+    back = load_recorded(a)
+    assert np.array_equal(back.scan.ranges_m, log.scan.ranges_m)  # type: ignore[union-attr]
+    assert back.scan.mount == (0.1, 0.0, 0.0)  # type: ignore[union-attr]
+    assert np.array_equal(back.odom_t_ns, log.odom_t_ns) and np.array_equal(back.gt_t_ns, log.gt_t_ns)
+    np.testing.assert_allclose(back.gt_pose, log.gt_pose, atol=1e-12)
+    np.testing.assert_allclose(back.gt_pose[:, 0], 0.1 * np.arange(51), atol=1e-9)  # robot, not laser
+    with LogReader(a) as r:
+        topics = r.topics()
+        meta = r.metadata()["histloc"]
+        first = next(iter(r.iter_messages([SCAN])))
+    assert topics == {
+        T.TF_STATIC: T.TF_MESSAGE,
+        T.GROUND_TRUTH_POSE: T.POSE_STAMPED,
+        T.ODOM: T.ODOMETRY,
+        T.TF: T.TF_MESSAGE,
+        SCAN: T.LASER_SCAN,
+    }
+    assert meta["kind"] == "recorded" and meta["source_format"] == "carmen"
+    inputs = json.loads(meta["inputs"])
+    assert [i["role"] for i in inputs] == ["raw", "truth"] and len(inputs[0]["sha256"]) == 64
+    assert first.msg.header.frame_id == "laser" and first.log_time_ns == 1000_010000000
+    assert first.msg.range_max == pytest.approx(40.0)
+    assert first.msg.angle_min == pytest.approx(-math.pi / 2)
+
+
+def test_rosbags_anyreader_reads_the_import(tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
+    out = tmp_path / "run.mcap"
+    write_recorded(import_carmen(_synthetic_log(tmp_path))[0], out)
+    n = 0
+    with AnyReader([out]) as reader:
+        conns = [c for c in reader.connections if c.topic == SCAN]
+        for conn, t, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            assert stamp == t and len(msg.ranges) == 180
+            n += 1
+    assert n == 51
+
+
+def test_sonar_from_laser_import(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    raw = _synthetic_log(tmp_path)
+    out = tmp_path / "sonar.mcap"
+    res = runner.invoke(cli, ["import", "carmen", str(raw), "-o", str(out), "--sonar-from-laser"])
+    assert res.exit_code == 0, res.output
+    with LogReader(out) as r:
+        topics = r.topics()
+        meta = r.metadata()["histloc"]
+        cols = r.read_columns(T.SONAR_RANGE)
+        tf = next(iter(r.iter_messages([T.TF_STATIC]))).msg
+    assert SCAN not in topics and T.SONAR_RANGE in topics
+    assert meta["sensor"].startswith("pseudo-sonar from laser (min range in a 15 deg cone")
+    assert sorted(set(cols["frame_id"].tolist())) == [f"sonar_{i:02d}" for i in range(8)]
+    assert cols["t_ns"].size == 51 * 8
+    np.testing.assert_allclose(cols["field_of_view"], math.radians(15.0), rtol=1e-6)
+    assert float(cols["max_range"][0]) == 5.0
+    # side sonars (+-90 deg, 0.136 m off centre) see the corridor walls at 2 m - 0.136 m
+    side = cols["range"][cols["frame_id"] == "sonar_00"]
+    np.testing.assert_allclose(side, 2.0 - 0.136, atol=0.01)
+    assert {t.child_frame_id for t in tf.transforms} == {f"sonar_{i:02d}" for i in range(8)}
+
+
+def test_intel_slice_imports_and_localizes(intel_slice: tuple[Path, Path], tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    raw, cor = intel_slice
+    run = tmp_path / "intel60.mcap"
+    res = runner.invoke(
+        cli, ["import", "carmen", str(raw), "--truth", str(cor), "--map", str(INTEL_MAP), "-o", str(run)]
+    )
+    assert res.exit_code == 0, res.output
+    assert "corrected scans paired" in res.output
+    log = load_recorded(run)
+    assert log.scan is not None and log.scan.t_ns.size > 250
+    assert log.grid is not None and log.grid.width == 865
+    # the truth is the corrected log's (frame of the map): inside the map's extent
+    assert log.gt_t_ns.size > 10
+    gx, gy = log.gt_pose[:, 0], log.gt_pose[:, 1]
+    assert np.all((gx > log.grid.origin_x_m) & (gx < log.grid.origin_x_m + log.grid.size_m[0]))
+    assert np.all((gy > log.grid.origin_y_m) & (gy < log.grid.origin_y_m + log.grid.size_m[1]))
+    meta = log.metadata
+    assert int(meta["truth_paired"]) == int(meta["truth_corrected_scans"]) > 0
+    assert int(meta["repaired_stamps"]) > 0
+    loc = tmp_path / "loc.mcap"
+    res = runner.invoke(cli, ["localize", str(run), "-o", str(loc), "--no-timing"])
+    assert res.exit_code == 0, res.output
+    with LogReader(loc) as r:
+        n_est = r.message_count(T.LOCALIZATION_POSE)
+    assert n_est > 0
+
+
+def test_missing_file_and_bad_truth(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    res = runner.invoke(cli, ["import", "carmen", str(tmp_path / "nope.clf"), "-o", str(tmp_path / "o.mcap")])
+    assert res.exit_code == 2 and "log file not found" in res.output
+    raw = _synthetic_log(tmp_path)
+    other = tmp_path / "other.clf"
+    other.write_text(flaser_line(np.full(180, 7.77), (0, 0, 0), (0, 0, 0), "5.100001") + "\n")  # 90 ms off
+    res = runner.invoke(
+        cli, ["import", "carmen", str(raw), "--truth", str(other), "-o", str(tmp_path / "o.mcap")]
+    )
+    assert res.exit_code == 2 and "no scan of the corrected log matches" in res.output
+
+
+# ------------------------------------------------------------------------------------------ rosbag1
+
+_TF2 = """
+geometry_msgs/TransformStamped[] transforms
+"""
+
+
+def _write_bag(path: Path, *, sonar: bool = False) -> None:
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg(_TF2, "tf2_msgs/msg/TFMessage"))
+    ty = ts.types
+    t0 = 1_600_000_000_000_000_000
+
+    def header(t: int, frame: str) -> object:
+        return ty["std_msgs/msg/Header"](
+            seq=0, stamp=ty["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame
+        )
+
+    def quat(yaw: float) -> object:
+        return ty["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+    vec = ty["geometry_msgs/msg/Vector3"]
+    with Writer(path) as w:
+        c_scan = w.add_connection("/p3dx/scan", "sensor_msgs/msg/LaserScan", typestore=ts)
+        c_odom = w.add_connection("/p3dx/odom", "nav_msgs/msg/Odometry", typestore=ts)
+        c_gt = w.add_connection("/truth", "geometry_msgs/msg/PoseStamped", typestore=ts)
+        c_tf = w.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=ts)
+        if sonar:
+            c_sonar = w.add_connection("/RosAria/sonar", "sensor_msgs/msg/PointCloud", typestore=ts)
+        tf = ty["tf2_msgs/msg/TFMessage"](
+            transforms=[
+                ty["geometry_msgs/msg/TransformStamped"](
+                    header=header(t0, "base_link"),
+                    child_frame_id="laser_mount",
+                    transform=ty["geometry_msgs/msg/Transform"](
+                        translation=vec(x=0.1, y=0.0, z=0.3), rotation=quat(0.0)
+                    ),
+                ),
+                ty["geometry_msgs/msg/TransformStamped"](
+                    header=header(t0, "laser_mount"),
+                    child_frame_id="hokuyo",
+                    transform=ty["geometry_msgs/msg/Transform"](
+                        translation=vec(x=0.05, y=0.0, z=0.0), rotation=quat(0.2)
+                    ),
+                ),
+            ]
+        )
+        w.write(c_tf, t0, ts.serialize_ros1(tf, "tf2_msgs/msg/TFMessage"))
+        for k in range(20):
+            t = t0 + k * 100_000_000
+            pose = ty["geometry_msgs/msg/Pose"](
+                position=ty["geometry_msgs/msg/Point"](x=0.05 * k, y=0.0, z=0.0), orientation=quat(0.01 * k)
+            )
+            odom = ty["nav_msgs/msg/Odometry"](
+                header=header(t, "odom"),
+                child_frame_id="base_link",
+                pose=ty["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                twist=ty["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=ty["geometry_msgs/msg/Twist"](
+                        linear=vec(x=0.5, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.1)
+                    ),
+                    covariance=np.zeros(36),
+                ),
+            )
+            w.write(c_odom, t, ts.serialize_ros1(odom, "nav_msgs/msg/Odometry"))
+            scan = ty["sensor_msgs/msg/LaserScan"](
+                header=header(t + 5_000_000, "hokuyo"),
+                angle_min=-2.0,
+                angle_max=2.0,
+                angle_increment=0.01,
+                time_increment=0.0,
+                scan_time=0.1,
+                range_min=0.02,
+                range_max=30.0,
+                ranges=np.full(401, 3.0 + 0.01 * k, dtype=np.float32),
+                intensities=np.zeros(0, dtype=np.float32),
+            )
+            w.write(c_scan, t + 5_000_000, ts.serialize_ros1(scan, "sensor_msgs/msg/LaserScan"))
+            if sonar:
+                # RosAria-style sonar: one point per front transducer, 1.5 m out along its axis
+                ring = sfl.pioneer_mounts()[:8]
+                pts = [
+                    ty["geometry_msgs/msg/Point32"](
+                        x=float(mx + 1.5 * math.cos(my)), y=float(myy + 1.5 * math.sin(my)), z=0.0
+                    )
+                    for mx, myy, my in ring.tolist()
+                ]
+                pts[2] = ty["geometry_msgs/msg/Point32"](x=5.2, y=0.0, z=0.0)  # beyond 5 m: no echo
+                cloud = ty["sensor_msgs/msg/PointCloud"](
+                    header=header(t, "base_link"), points=pts, channels=[]
+                )
+                w.write(c_sonar, t, ts.serialize_ros1(cloud, "sensor_msgs/msg/PointCloud"))
+            gt = ty["geometry_msgs/msg/PoseStamped"](header=header(t, "map"), pose=pose)
+            w.write(c_gt, t, ts.serialize_ros1(gt, "geometry_msgs/msg/PoseStamped"))
+
+
+def test_rosbag1_import(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    bag = tmp_path / "pioneer.bag"
+    _write_bag(bag)
+    out = tmp_path / "run.mcap"
+    res = runner.invoke(cli, ["import", "rosbag1", str(bag), "--truth-topic", "/truth", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    log = load_recorded(out)
+    assert log.scan is not None and log.scan.ranges_m.shape == (20, 401)
+    np.testing.assert_allclose(log.scan.ranges_m[3], 3.03, rtol=1e-6)
+    np.testing.assert_allclose(log.scan.mount, (0.15, 0.0, 0.2), atol=1e-9)  # base_link->laser_mount->hokuyo
+    assert log.scan.t_ns[0] == 1_600_000_000_005_000_000
+    assert log.odom_t_ns.size == 20 and log.gt_t_ns.size == 20
+    np.testing.assert_allclose(log.odom_pose[5], [0.25, 0.0, 0.05], atol=1e-12)
+    np.testing.assert_allclose(log.odom_twist[0], [0.5, 0.1])
+    assert log.metadata["source_format"] == "rosbag1"
+    # a topic that is not there, or of the wrong type: one line, exit 2
+    res = runner.invoke(cli, ["import", "rosbag1", str(bag), "--scan-topic", "/nope", "-o", str(out)])
+    assert res.exit_code == 2 and "--scan-topic: the bag has no topic '/nope'" in res.output
+    res = runner.invoke(cli, ["import", "rosbag1", str(bag), "--odom-topic", "/truth", "-o", str(out)])
+    assert res.exit_code == 2 and "expected nav_msgs/msg/Odometry" in res.output
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag")
+    res = runner.invoke(cli, ["import", "rosbag1", str(junk), "-o", str(out)])
+    assert res.exit_code == 2 and "cannot read the ROS 1 bag" in res.output
+
+
+# ------------------------------------------------------------------------------------ recorded cases
+
+
+def test_window_bounds_from_seed_and_offsets(tmp_path: Path) -> None:
+    log, _ = import_carmen(_synthetic_log(tmp_path), truth_path=_synthetic_log(tmp_path))
+    g0 = int(log.gt_t_ns.min())
+    a = window_bounds(log, seed=3, duration_s=4.0, start_offsets_s=None)
+    assert a == window_bounds(log, seed=3, duration_s=4.0, start_offsets_s=None)  # deterministic
+    b = window_bounds(log, seed=4, duration_s=4.0, start_offsets_s=None)
+    assert a[0] != b[0] and 0 <= a[2] <= 6.0 and a[1] - a[0] == 4_000_000_000
+    s, e, off = window_bounds(log, seed=5, duration_s=2.0, start_offsets_s=[1.0, 3.0])
+    assert off == 3.0 and s == g0 + 3_000_000_000 and e == s + 2_000_000_000
+    from histloc_cli.errors import InputError
+
+    with pytest.raises(InputError, match="start_offsets_s"):
+        window_bounds(log, seed=0, duration_s=2.0, start_offsets_s=[9.5])
+
+
+def test_recorded_scenario_validation(tmp_path: Path) -> None:
+    from histloc_cli.errors import ScenarioError
+    from histloc_cli.scenario import parse_scenario
+
+    base = "schema_version: 1\nname: r\nmap: {file: m.yaml}\nduration_s: 60\n"
+    s = parse_scenario(base + "recorded: {carmen: a.clf.bz2, truth: b.log.gz}\n")
+    assert s.recorded is not None and s.recorded.truth == "b.log.gz"
+    with pytest.raises(ScenarioError, match="only a simulation uses these"):
+        parse_scenario(base + "start: {x_m: 0, y_m: 0}\nrecorded: {carmen: a.clf}\n")
+    with pytest.raises(ScenarioError, match="exactly one of carmen"):
+        parse_scenario(base + "recorded: {carmen: a.clf, log: b.mcap}\n")
+    with pytest.raises(ScenarioError, match="missing start and goals"):
+        parse_scenario(base)
+
+
+def test_recorded_case_runs_and_caches_the_import(tmp_path: Path) -> None:
+    """run_case on a recorded scenario: the window is localized and evaluated against the log's truth; the
+    import is cached and not repeated."""
+    from histloc_cli.batch.case import CaseSpec, run_case
+    from histloc_cli.recorded.replay import imported_log
+
+    raw = _synthetic_log(tmp_path, y0=3.0)
+    (tmp_path / "corridor.world").write_text(
+        "histloc-world 1\nsize 8 6\nresolution 0.05\nwall 0 1 8 1\nwall 0 5 8 5\nwall 0 1 0 5\nwall 8 1 8 5\n"
+    )
+    text = (
+        "schema_version: 1\nname: corridor_recorded\nmap: {file: corridor.world}\nduration_s: 6\n"
+        "recorded: {carmen: corridor.clf, truth: corridor.clf, start_offsets_s: [0, 2]}\n"
+        "expect:\n  odometry.position_rmse_m: {max: 0.01}\n"
+    )
+    scenario = tmp_path / "corridor_recorded.yaml"
+    scenario.write_text(text)
+    cache = tmp_path / "cache"
+    spec = CaseSpec("corridor_recorded", str(scenario), text, seed=1, recorded_cache_dir=str(cache))
+    metrics = run_case(spec)
+    assert metrics["recorded"] == {"source": "corridor.clf", "start_offset_s": 2.0, "window_s": 6.0}
+    assert metrics["run"]["distance_m"] == pytest.approx(3.0, abs=0.25)
+    odo = metrics["methods"]["odometry"]
+    assert odo["position_rmse_m"] < 1e-6  # the odometry is the truth here
+    assert "histloc" in metrics["methods"]
+    cached = list((cache / "recorded").glob("*.mcap"))
+    assert len(cached) == 1
+    stamp = cached[0].stat().st_mtime_ns
+    again = imported_log(carmen=raw, truth=raw, sonar_from_laser=False, cache_dir=cache, scratch_dir=tmp_path)
+    assert again == cached[0] and again.stat().st_mtime_ns == stamp
+
+
+def test_rosbag1_pointcloud_sonar(tmp_path: Path) -> None:
+    from histloc_cli.recorded.rosbag1 import import_rosbag1
+
+    bag = tmp_path / "sonar.bag"
+    _write_bag(bag, sonar=True)
+    log, summary = import_rosbag1(bag, sonar_topic="/RosAria/sonar")
+    assert "160 sonar readings" in summary
+    assert log.sonar is not None and log.scan is not None
+    first = log.sonar.range_m[log.sonar.t_ns == log.sonar.t_ns[0]]
+    np.testing.assert_allclose(np.delete(first, 2), 1.5, atol=1e-5)
+    assert math.isinf(first[2])
+    out = tmp_path / "sonar.mcap"
+    write_recorded(log, out)
+    with LogReader(out) as r:
+        cols = r.read_columns(T.SONAR_RANGE)
+    assert sorted(set(cols["frame_id"].tolist())) == [f"sonar_{i:02d}" for i in range(8)]
