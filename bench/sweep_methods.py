@@ -35,6 +35,8 @@ METRICS = (
     ("convergence_distance_m", "conv dist [m]"),
     ("position_rmse_converged_m", "RMSE conv [m]"),
     ("confidently_wrong_s", "conf. wrong [s]"),
+    ("recovery_distance_m", "recovery dist [m]"),
+    ("held_lock_distance_m", "held lock [m]"),
     ("cpu_ms_per_update", "CPU/update [ms]"),
     ("cpu_ms_per_update_median", "CPU median [ms]"),
 )

@@ -437,3 +437,45 @@ def nearest_node(lattice_index, node_xy, ox, oy, spacing, x, y):  # type: ignore
                 ring, key=lambda m: ((node_xy[m, 0] - x) ** 2 + (node_xy[m, 1] - y) ** 2, ring.index(m))
             )
     return -1
+
+
+def pair_direction_histogram(x, y, w, pair_min_m, pair_max_m, bins):  # type: ignore[no-untyped-def]
+    """Twin of ``structure.pair_direction_histogram``: every pair (i < j) in [min, max] apart adds
+    w_i w_j d to the bin of its direction modulo pi."""
+    hist = [0.0] * bins
+    count = 0
+    for i in range(len(x)):
+        for j in range(i + 1, len(x)):
+            dx, dy = x[j] - x[i], y[j] - y[i]
+            d = math.hypot(dx, dy)
+            if d * d < pair_min_m * pair_min_m or d * d > pair_max_m * pair_max_m:
+                continue
+            a = math.atan2(dy, dx) % math.pi
+            hist[min(int(a * bins / math.pi), bins - 1)] += w[i] * w[j] * d
+            count += 1
+    return hist, count
+
+
+def boundary_direction_histogram(boundary, resolution_m, pair_min_m, pair_max_m, bins):  # type: ignore[no-untyped-def]
+    """Twin of ``structure.boundary_direction_histogram``: every pair of boundary cells once, its
+    direction from the integer cell offsets, its distance compared in cells, weight = distance [m]."""
+    cells = [(i, j) for i in range(boundary.shape[0]) for j in range(boundary.shape[1]) if boundary[i, j]]
+    lo2, hi2 = (pair_min_m / resolution_m) ** 2, (pair_max_m / resolution_m) ** 2
+    hist = [0.0] * bins
+    count = 0
+    for a in range(len(cells)):
+        for b in range(a + 1, len(cells)):
+            di, dj = cells[b][0] - cells[a][0], cells[b][1] - cells[a][1]
+            d2 = float(di * di + dj * dj)
+            if d2 < lo2 or d2 > hi2:
+                continue
+            ang = math.atan2(di, dj) % math.pi
+            hist[min(int(ang * bins / math.pi), bins - 1)] += math.sqrt(d2) * resolution_m
+            count += 1
+    return hist, count
+
+
+def circular_correlation(h_obs, h_map):  # type: ignore[no-untyped-def]
+    """c[delta] = sum_k h_obs[k] h_map[(k + delta) mod B], as a loop."""
+    n = len(h_obs)
+    return [sum(h_obs[k] * h_map[(k + d) % n] for k in range(n)) for d in range(n)]

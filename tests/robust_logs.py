@@ -38,8 +38,8 @@ def rewrite_mcap(src: Path, dst: Path, edit: Edit, *, topics: set[str] | None = 
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         assert summary is not None
-        for sid, schema in sorted(summary.schemas.items()):
-            schema_ids[sid] = writer.register_schema(schema.name, schema.encoding, schema.data)
+        for sid, sch in sorted(summary.schemas.items()):
+            schema_ids[sid] = writer.register_schema(sch.name, sch.encoding, sch.data)
         for cid, ch in sorted(summary.channels.items()):
             channel_ids[cid] = writer.register_channel(
                 ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), ch.metadata

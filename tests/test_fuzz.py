@@ -156,10 +156,10 @@ def _scenario_cases(rng: random.Random, folder: Path, map_file: str, n: int) -> 
             cut = rng.randrange(len(full))
             text, what = full[:cut], f"cut at char {cut}"
         else:
-            full = bytearray(_dump(sc).encode())
+            raw = bytearray(_dump(sc).encode())
             for _ in range(rng.randint(1, 4)):
-                full[rng.randrange(len(full))] = rng.randrange(256)
-            text, what = full.decode("utf-8", errors="replace"), "byte flips"
+                raw[rng.randrange(len(raw))] = rng.randrange(256)
+            text, what = raw.decode("utf-8", errors="replace"), "byte flips"
         path_in = folder / f"sc_{i}.yaml"
         path_in.write_text(text)
         out = folder / f"sc_{i}.mcap"

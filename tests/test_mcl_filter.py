@@ -177,3 +177,22 @@ def test_cli_run_with_both_methods(tmp_path: Path) -> None:
     assert {"odometry", "compass"} <= names and len(names - {"odometry", "compass"}) == 2
     res = runner.invoke(cli, ["run", str(SMOKE), "-o", str(tmp_path / "bad"), "--method", "histloc,amcl"])
     assert res.exit_code == 2 and "--method" in res.output
+
+
+def test_global_localization_with_a_laser_log(tmp_path: Path) -> None:
+    """A LaserScan log written by another tool (rosbags), foreign topic names, laser mount on /tf_static:
+    the AMCL laser defaults (likelihood field, 30 beams of 181) localize it from a uniform start."""
+    import foreign_logs as F
+
+    from histloc_cli.localize.config import TopicsConfig
+
+    record = F.simulate_smoke(seed=3)
+    scans = F.synthesize_laser(record, seed=3)
+    log = F.write_rosbag2(tmp_path / "laser_bag", F.laser_log_messages(record, scans))
+    topics = F.ForeignTopics()
+    cfg = MclConfig(topics=TopicsConfig(laser=topics.laser, odom=topics.odom, compass=topics.compass))
+    loc = localize_mcl(log, config=cfg, map_path=F.SMOKE_WORLD, record_timing=False)
+    m = evaluate_run(record, {"mcl": loc})["methods"]["mcl"]
+    assert m["converged"] is True, m
+    assert m["position_rmse_converged_m"] < 0.15, m
+    assert m["confidently_wrong_s"] == 0.0

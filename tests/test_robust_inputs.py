@@ -107,7 +107,7 @@ def test_duplicate_key_is_refused_with_its_line(runner: CliRunner, tmp_path: Pat
     [
         ("robot: {sonar: {firing_period_s: 1.0e-9}}", "robot.sonar.firing_period_s"),
         ("robot: {compass: {rate_hz: 1.0e+9}}", "robot.compass.rate_hz"),
-        ("rates: {physics_hz: 1e12}", "rates.physics_hz"),
+        ("rates: {physics_hz: 1e8}", "rates.physics_hz"),
     ],
 )
 def test_memory_caps_before_allocating(runner: CliRunner, tmp_path: Path, extra: str, field: str) -> None:
@@ -330,3 +330,50 @@ def test_hybrid_map_cache_damage_is_rebuilt(tmp_path: Path, monkeypatch: pytest.
 def test_finite_sizes_of_a_tiny_map_are_consistent() -> None:
     grid = _small_grid()
     assert grid.occupancy.shape == (80, 120) and math.isclose(grid.resolution_m, 0.05)
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "message"),
+    [
+        ("navigation: {lookahead_m: 1.0e+300}", "navigation.lookahead_m", "must be <= 100"),
+        ("navigation: {resolution_m: 1.0e-9}", "navigation.resolution_m", "must be >= 0.01"),
+        ("rates: {odom_hz: 1.0e-300}", "rates.odom_hz", "must be >= 0.001"),
+        ("robot: {sonar: {firing_period_s: 1.0e+300}}", "robot.sonar.firing_period_s", "must be <= 1000"),
+        ("robot: {radius_m: 1.0e+12}", "robot.radius_m", "must be within +-1e+09"),
+    ],
+)
+def test_ranges_found_by_the_fuzz_suite(runner: CliRunner, tmp_path: Path, extra: str, field: str,
+                                        message: str) -> None:
+    """Each was a traceback (an integer overflow, an array larger than memory, a NaN sample period)."""
+    code, stderr = _validate(runner, tmp_path, _with(extra))
+    assert code == 2 and f": {field}: {message}" in _one_error(stderr), stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("update_period_s: 1.0e+300", "update_period_s: must be <= 3600"),
+        ("imm: {models: [{name: a, sigma_floor_m: 1.0e+300, sigma_per_m: 0.1}, "
+         "{name: b, sigma_floor_m: 0.1, sigma_per_m: 0.1}]}", "must be <= 1000000"),
+        ("imm: {measurement_sigma_m: 1.0e-300}", "imm.measurement_sigma_m: must be >= 1e-06"),
+        ("orientation: {sectors: 720}", "orientation.sectors: must be <= 360"),
+    ],
+)
+def test_config_ranges_found_by_the_fuzz_suite(text: str, message: str) -> None:
+    """Each gave a traceback or NaN estimates (a singular covariance) before."""
+    with pytest.raises(ConfigError) as info:
+        parse_localizer_config(text, file="loc.yaml")
+    assert message in str(info.value)
+
+
+def test_unwritable_hybrid_map_cache_only_costs_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from histloc_cli.errors import OutputError
+    from histloc_cli.localize import LocalizerConfig, build_hybrid_map
+
+    def full(path: object, _data: bytes) -> None:
+        raise OutputError("could not write: No space left on device", file=str(path))
+
+    monkeypatch.setenv("HISTLOC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr("histloc_cli.localize.hybrid_map.atomic_write_bytes", full)
+    hmap = build_hybrid_map(_small_grid(), LocalizerConfig(), range_max_m=5.0, use_cache=True)
+    assert hmap.n_nodes > 0

@@ -781,6 +781,7 @@ def summary_document(
             "error": r.error,
             "scenario_sha256": r.scenario_sha256,
             "seeds": list(r.seeds),
+            "methods": list(r.methods),
         }
         entry["cases"] = [
             {

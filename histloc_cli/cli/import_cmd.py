@@ -80,7 +80,7 @@ def carmen_cmd(
         options.require_file(truth_path, what="corrected log")
     if map_path is not None:
         options.require_file(map_path, what="map")
-    options.prepare_output_file(output)
+    options.prepare_output_file(output, inputs=[raw_path, truth_path, map_path])
     from histloc_cli.recorded.importer import import_carmen
     from histloc_cli.recorded.writer import write_recorded
 
@@ -152,7 +152,7 @@ def rosbag1_cmd(
     options.require_file(bag_path, what="bag")
     if map_path is not None:
         options.require_file(map_path, what="map")
-    options.prepare_output_file(output)
+    options.prepare_output_file(output, inputs=[bag_path, map_path])
     from histloc_cli.recorded.rosbag1 import import_rosbag1
     from histloc_cli.recorded.writer import write_recorded
 

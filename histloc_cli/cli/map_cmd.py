@@ -83,7 +83,7 @@ def from_log_cmd(
         from histloc_cli.errors import InputError
 
         raise InputError("expected a .yaml file name (the .pgm is written beside it)", file=output)
-    options.prepare_output_file(output)
+    options.prepare_outputs(files=[output, output.with_suffix(".pgm")], inputs=[log_path])
     from histloc_cli.maps import save_map_server
     from histloc_cli.recorded.mapping import map_from_carmen
 

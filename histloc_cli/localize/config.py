@@ -122,7 +122,9 @@ class LocalGridConfig(_Model):
     # readings accumulated (with odometry) into one local grid; 24 = 1.5 ring cycles of 16 sonars
     # (paper_office, 20 seeds: 16 / 24 / 32 / 48 / 64 swept, docs/localizer.md)
     window_readings: Annotated[int, Field(ge=1, le=4096)] = 24
-    window_readings_laser: Annotated[int, Field(ge=1, le=100000)] = 720  # laser beams (2 scans of 360)
+    # laser beams: 360 = 2 Intel scans of 180 (on the Intel log with the true heading the node nearest the
+    # truth ranked first in 56 % of the updates with 360, 59 % with 720, 33 % with 1440; 360 halves the cost)
+    window_readings_laser: Annotated[int, Field(ge=1, le=100000)] = 360
     window_max_age_s: PeriodS = 4.0  # readings older than this are dropped from the window
     # auto (compass where it passes the innovation gate, the estimate where not) beat both others on the
     # real simulator (docs/localizer.md): within 15 m paper_office 20/20 (estimate 16/20, compass 20/20),
@@ -261,10 +263,11 @@ class GatingConfig(_Model):
     # is WARN (the localizer does not claim to be sure); below challenge_exit_nats challenge_exit_checks
     # times in a row the track is left. Measured on the Intel log with the true heading
     # (bench/sweep_recorded.py): smoothed margin at the true pose median -0.3, 5th percentile -7.3 nats;
-    # 1 m off median -5.5, 2 m off -11.0 (95th percentile -6.2). 0 = off.
-    challenge_every: Annotated[int, Field(ge=0)] = 2
-    challenge_alpha: OpenProb = 0.3
-    challenge_unsure_nats: float = -6.0
+    # 1 m off median -5.5, 2 m off -11.0 (95th percentile -6.2). 0 = off. Every 3rd update: a global step
+    # costs about 2-5 tracking updates on a 1000-3000-node map.
+    challenge_every: Annotated[int, Field(ge=0)] = 3
+    challenge_alpha: OpenProb = 0.5
+    challenge_unsure_nats: float = -3.0
     challenge_exit_nats: float = -10.0
     challenge_exit_checks: Annotated[int, Field(ge=1)] = 3
 
@@ -283,6 +286,7 @@ class OrientationConfig(_Model):
     tie_tolerance: NonNegFloat = 1e-9  # chi^2 values within this (relative) count as equal minima
     k: OpenProb = 0.95  # K of eq. 8 (0.5 / 0.7 / 0.9 / 0.95 measured: docs/localizer.md)
     cone_rays: Annotated[int, Field(ge=1, le=64)] = 5  # rays per cone when the map predicts a reading
+    cone_rays_laser: Annotated[int, Field(ge=1, le=64)] = 1  # the same for a laser beam (narrow)
     min_occupied_cells: Annotated[int, Field(ge=1)] = 20  # fewer occupied cells -> no correction
     # on re-entering the global search, the compass re-initializes theta_hat if they differ by more than
     # this (a kidnap turns the robot too; a false alarm should not cost the OVT's accuracy)
@@ -320,7 +324,7 @@ class StructureConfig(_Model):
     # echo end points of the last window_s seconds (at most max_points, evenly thinned) within max_range_m of
     # the sensor; point pairs pair_min_m..pair_max_m apart give the directions
     window_s: PosFloat = 2.0
-    max_points: Annotated[int, Field(ge=10, le=5000)] = 800
+    max_points: Annotated[int, Field(ge=10, le=5000)] = 400  # the pair count grows with its square
     max_range_m: PosFloat = 8.0
     pair_min_m: PosFloat = 0.3
     pair_max_m: PosFloat = 1.5
@@ -331,9 +335,14 @@ class StructureConfig(_Model):
     max_peaks: Annotated[int, Field(ge=1, le=8)] = 4
     # the structural heading nearest theta_bar is used (like a compass) only within this gate [deg]
     gate_deg: PosFloat = 8.0
+    # while searching globally a heading hypothesis follows its nearest structural heading within this wider
+    # gate (an early reading from few walls may be off by 10-20 deg; a tracked heading must not jump)
+    search_gate_deg: PosFloat = 30.0
     # the accepted structural heading is the measurement of eq. 8 with this K (theta = reading +
-    # K (theta_bar - reading)), in every mode; the OVT then refines it while tracking
-    k: OpenProb = 0.7
+    # K (theta_bar - reading)), in every mode; the OVT then refines it while tracking. paper_office without
+    # a compass, seeds 1-6 (bench/sweep_localize.py): K 0.7 converged 4/6 (RMSE after convergence median
+    # 0.24 m), K 0.9 5/6 (0.17 m); gate 5 deg instead of 8: 2/6.
+    k: OpenProb = 0.9
     # heading hypotheses: one per candidate heading while searching globally; their probabilities are
     # floored at this (a heading the structure offers is never dropped while the search goes on)
     branch_min_probability: OpenProb = 1e-3

@@ -33,6 +33,7 @@ import numpy as np
 import zstandard
 from numba import prange
 
+from histloc_cli.errors import OutputError
 from histloc_cli.jit import njit, njit_parallel
 from histloc_cli.maps import FREE, OCCUPIED, UNKNOWN, GridMap, atomic_write_bytes
 
@@ -428,8 +429,8 @@ def build_hybrid_map_from_params(
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             _save(hmap, path)
-        except OSError:
-            pass  # an unwritable cache only costs time
+        except (OSError, OutputError):
+            pass  # an unwritable (read-only, full) cache only costs time
     return hmap
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -522,7 +523,8 @@ class _Localizer:
         if margin is None:
             return
         a = g.challenge_alpha
-        self.challenge_ema = margin if self.challenge_ema is None else (1 - a) * self.challenge_ema + a * margin
+        prev = self.challenge_ema
+        self.challenge_ema = margin if prev is None else (1 - a) * prev + a * margin
         self.challenged = self.challenge_ema < g.challenge_unsure_nats
         self.challenge_fails = self.challenge_fails + 1 if self.challenge_ema < g.challenge_exit_nats else 0
         if self.challenge_fails >= g.challenge_exit_checks:
@@ -701,7 +703,9 @@ class _Replay:
                           float(lg.logodds_occupied), float(lg.logodds_free), float(lg.occupied_threshold),
                           float(lg.free_threshold))  # fmt: skip
         t_read = inputs.reading_t_ns
-        window = lg.window_readings_laser if inputs.reading_is_laser.any() else lg.window_readings
+        laser = bool(inputs.reading_is_laser.any())
+        window = lg.window_readings_laser if laser else lg.window_readings
+        self.cone_rays = oc.cone_rays_laser if laser else oc.cone_rays
         period_ns = int(round(cfg.update_period_s * 1e9))
         self.t_start = t_start = int(max(inputs.odom_t_ns[0], t_read[0]))
         self.upd_t = np.arange(t_start + period_ns, int(inputs.odom_t_ns[-1]) + 1, period_ns, dtype=np.int64)
@@ -726,9 +730,9 @@ class _Replay:
         self.have_data_upd = (echo_cum[self.win_hi] - echo_cum[self.win_lo]) >= cfg.min_readings_per_update
         self.structure = self._structure_setup()
 
-        # theta_hat(0) belongs to the time of prev_odo (t_start): the first update adds the odometry turn since
-        # then (eq. 7), so the compass must be read at t_start too, not at the first update (that counted the
-        # first 0.64 s of turning twice: a 30 deg heading error on paper_office, measured)
+        # theta_hat(0) belongs to the time of prev_odo (t_start): the first update adds the odometry turn
+        # since then (eq. 7), so the compass must be read at t_start too, not at the first update (that
+        # counted the first 0.64 s of turning twice: a 30 deg heading error on paper_office, measured)
         compass0 = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, t_start)
         self.prev_odo = self.odom.at(np.array([t_start]))[0]
         first = _Localizer(cfg, hmap)
@@ -777,6 +781,13 @@ class _Replay:
             return None
         if self.cfg.local_grid.heading_source == HeadingSource.estimate:
             return None
+        if not has_compass:
+            warnings.warn(
+                f"{self.inputs.source_log or 'the log'}: no compass ({self.cfg.topics.compass!r} is absent "
+                "or empty): the heading comes from the walls' directions against the map, with one heading "
+                "hypothesis per candidate (structure.mode)",
+                stacklevel=2,
+            )
         s = self.sensor_odom
         r = self.inputs.reading_range_m
         use = self.echo & (r <= sc.max_range_m)
@@ -932,7 +943,7 @@ class _Replay:
         loc.travel_since_global_m += motion.dist
 
         compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
-        reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo)
+        reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
         theta_used = reading if (compass_ok and reading is not None) else theta_bar
         if self.structure is not None and compass_ok and reading is not None:
             # the structural heading is the measurement of eq. 8 (Theta_M := reading) in every mode
@@ -1018,7 +1029,8 @@ class _Replay:
         poses[:, :2] = xy  # the placement is map-aligned already: the pose's yaw is 0
         out = np.empty(xy.shape[0])
         g = self.inputs.grid
-        likelihood_field_loglik(poses, beams, np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo]),
+        ranges = np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo])
+        likelihood_field_loglik(poses, beams, ranges,
                                 np.ascontiguousarray(self.range_max[lo_k:hi_k][echo]), st.field, st.field_far,
                                 g.origin_x_m, g.origin_y_m, g.resolution_m, sc.evidence_z_hit,
                                 1.0 - sc.evidence_z_hit, COMBINE_PRODUCT, out)  # fmt: skip
@@ -1032,10 +1044,12 @@ class _Replay:
         offsets: list[tuple[float, float]] | None,
         theta_bar: float,
         odo: np.ndarray,
+        mode: str,
     ) -> tuple[float | None, bool]:
         """The absolute heading measurement of this update [rad] and whether it is used: the compass (per
         ``local_grid.heading_source``, gated against eq. 7's theta_bar in ``auto``), or without one the
-        structural heading nearest theta_bar, gated by ``structure.gate_deg``."""
+        structural heading nearest theta_bar, gated by ``structure.gate_deg`` (``search_gate_deg`` while
+        searching globally)."""
         hs = self.cfg.local_grid.heading_source
         if self.structure is None:
             if compass is None:
@@ -1053,7 +1067,9 @@ class _Replay:
         cands = [yaw + d + half for d, _ in offsets for half in (0.0, math.pi)]
         nearest = min(cands, key=lambda c: abs(_wrap(c - theta_bar)))
         reading = theta_bar + _wrap(nearest - theta_bar)
-        return reading, abs(reading - theta_bar) <= math.radians(self.cfg.structure.gate_deg)
+        sc = self.cfg.structure
+        gate = sc.gate_deg if mode == MODE_TRACKING else sc.search_gate_deg
+        return reading, abs(reading - theta_bar) <= math.radians(gate)
 
     def observe(self, k: int, heading: float) -> tuple[_Observation, np.ndarray, int]:
         """§2 and eq. 3-5: the local grid of update k's window along ``heading`` and its OVT polar histogram;
@@ -1078,7 +1094,7 @@ class _Replay:
         ref = np.empty(oc.sectors)
         n = map_reference_polar(hmap.occupancy, hmap.origin_x_m, hmap.origin_y_m, hmap.params.resolution_m,
                                 placed, float(bxy[0, 0]), float(bxy[0, 1]), self.half_angle[lo_k:hi_k],
-                                self.range_max[lo_k:hi_k], oc.cone_rays, self.grid_args, self.ovt_tables,
+                                self.range_max[lo_k:hi_k], self.cone_rays, self.grid_args, self.ovt_tables,
                                 oc.mean_threshold, ref)  # fmt: skip
         return ref, n
 

@@ -178,21 +178,28 @@ def likelihood_field_loglik(
         sr[i] = math.sin(poses[i, 2]) * inv_res
         acc[i] = 1.0 if combine == COMBINE_AMCL else 0.0
     # beams outside, particles inside: one beam's end points over a concentrated cloud fall in a small
-    # patch of the table, which stays in cache (5 000 particles x 60 beams, Intel lab map: 1.50 -> 1.43 ms)
+    # patch of the table, which stays in cache; the lookups and the arithmetic in separate loops (5 000
+    # particles x 60 beams, Intel lab map, CPU time: one loop per particle 1.50 ms, this 1.13 ms)
+    flat = field.reshape(-1)
+    g = np.empty(n)
     for k in range(k_beams):
         bx = ex[k]
         by = ey[k]
         r0 = rnd[k]
-        for i in range(n):
+        for i in range(n):  # the lookups (a gather) ...
             gx = ox[i] + cr[i] * bx - sr[i] * by
             gy = oy[i] + sr[i] * bx + cr[i] * by
-            g = far_value
+            v = far_value
             if gx >= 0.0 and gy >= 0.0 and gx < w and gy < h:
-                g = field[int(gy), int(gx)]
-            pz = z_hit * g + r0
-            if combine == COMBINE_AMCL:
+                v = flat[int(gy) * w + int(gx)]
+            g[i] = v
+        if combine == COMBINE_AMCL:  # ... then the arithmetic, in loops the compiler can vectorize
+            for i in range(n):
+                pz = z_hit * g[i] + r0
                 acc[i] += pz * pz * pz
-            else:
+        else:
+            for i in range(n):
+                pz = z_hit * g[i] + r0
                 acc[i] += math.log(pz) if pz > 0.0 else -1.0e300
     for i in range(n):
         out[i] = math.log(acc[i]) if combine == COMBINE_AMCL else acc[i]

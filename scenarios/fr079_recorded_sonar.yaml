@@ -1,0 +1,22 @@
+# The same windows as fr079_recorded.yaml, with the laser turned into a Pioneer 2DX front sonar ring.
+# Recorded case: 300 s windows of the real Freiburg building 079 log (C. Stachniss, Radish; 1 062 s of
+# 360-beam laser and wheel odometry, data/datasets/fr079) on data/maps/fr079_from_log.yaml, the occupancy
+# map `histloc map from-log` builds from the corrected log (0.05 m). The truth is the corrected log's
+# poses, paired to the raw scans by their range values. Seeds 0-9 start the window at ten offsets spread
+# over the log (the localizer is told nothing of the start).
+schema_version: 1
+name: fr079_recorded_sonar
+description: >-
+  Real data: the Freiburg 079 log as 8 Pioneer front pseudo-sonars derived from its laser, unknown start, no compass.
+map:
+  file: ../data/maps/fr079_from_log.yaml
+seed: 0
+duration_s: 300
+recorded:
+  carmen: ../data/datasets/fr079/fr079.clf.bz2
+  truth: ../data/datasets/fr079/fr079-corrected.log.gz
+  sonar_from_laser: true   # 8 pseudo-sonars (min laser range in a 15 deg cone at each front sonar bearing)
+  start_offsets_s: [0, 76, 152, 228, 304, 380, 456, 532, 608, 684]   # seed s starts at offsets[s % 10]
+expect:
+  histloc.position_rmse_m: {min: 0}
+  odometry.position_rmse_m: {min: 0}
