@@ -12,12 +12,14 @@ module keeps the old machine code of the callee after the callee's module was ed
 module therefore compares a fingerprint of every kernel module (name, size, mtime) with the one stored
 beside the cache and drops the package's cached kernels when it changed (:func:`_drop_stale_caches`).
 
-A fresh install compiles every kernel once (about 45 s on the project's 2-core VM, 2026-12-16:
-simulator 11 s, localizer 34 s; more on a busy machine). So that this is never a silent minute, the
-command-line entry point sets ``HISTLOC_COMPILE_NOTICE=1`` and :class:`CompileNotice` then prints one
-line on stderr when numba actually starts compiling a stage's kernels (a cache miss: numba fires its
-``numba:compile`` event only then, so a warm run prints nothing), with a live status line on a terminal.
-``python -m histloc_cli.warmup`` (run by ``make venv``) compiles them ahead of time.
+A fresh install compiles every kernel once (on the project's 2-core VM, 2026-12-16, nearly idle:
+simulator 11 s, localizer 34 s, of which 7 s was numba's ``np.partition``, since replaced by
+:func:`histloc_cli.localize.order_stat.kth_smallest`; three times as long under a load of 6). So
+that this is never a silent minute, the command-line entry point sets ``HISTLOC_COMPILE_NOTICE=1``
+and :class:`CompileNotice` then prints one line on stderr when numba actually starts compiling a
+stage's kernels (a cache miss: numba fires its ``numba:compile`` event only then, so a warm run
+prints nothing), with a live status line on a terminal. ``python -m histloc_cli.warmup`` (run by
+``make venv``) compiles them ahead of time.
 """
 
 from __future__ import annotations

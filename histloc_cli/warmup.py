@@ -9,7 +9,8 @@ kernels a command calls depends on what happens in the run (a kidnap calls the r
 disturbed compass other branches). So the warm-up does not call kernels on made-up arrays: it runs the
 real pipeline, ``simulate`` -> MCAP -> ``localize`` -> MCAP -> read back, on shipped scenarios chosen
 to take every path (default :data:`DEFAULT_SCENARIOS`: the smoke world and the kidnapping run), with
-the default localizer settings and any ``--config`` given, and builds the first scenario's hybrid map
+the default localizer settings and any ``--config`` given, and with the Monte Carlo baseline
+(``--method mcl``), and builds the first scenario's hybrid map
 from scratch (a cached map would skip its kernels). The outputs go to a temporary folder and are
 deleted; only numba's cache (next to the kernel modules, or ``NUMBA_CACHE_DIR``) keeps anything.
 
@@ -81,6 +82,13 @@ def warm_up(scenarios: Sequence[Path], *, config_paths: Sequence[Path] = ()) -> 
     from histloc_cli.simulate import simulate
 
     configs = [LocalizerConfig(), *(load_localizer_config(p) for p in config_paths)]
+    mcl: tuple[Any, Any] | None
+    try:
+        from histloc_cli.localize.mcl import MclConfig, localize_mcl
+
+        mcl = (MclConfig, localize_mcl)
+    except ImportError:  # a histloc without the Monte Carlo baseline
+        mcl = None
     counter = _CompileCounter()
     listener = _Forward(counter)
     result = WarmupResult(scenarios=list(scenarios))
@@ -100,6 +108,10 @@ def warm_up(scenarios: Sequence[Path], *, config_paths: Sequence[Path] = ()) -> 
                     loc_path = Path(tmp) / f"loc{i}_{j}.mcap"
                     write_localization(localize(run_path, config=config), loc_path)
                     load_localization(loc_path)
+                if mcl is not None:  # the second method (histloc localize --method mcl)
+                    mcl_path = Path(tmp) / f"loc{i}_mcl.mcap"
+                    write_localization(mcl[1](run_path, config=mcl[0]()), mcl_path)
+                    load_localization(mcl_path)
     finally:
         numba_event.unregister("numba:compile", listener)
     result.compiled = counter.compiled

@@ -197,8 +197,10 @@ def test_kidnap_is_unsure_until_relocalized(smoke_grid) -> None:  # type: ignore
     err, _ = _errors(rec, out)
     t_s = (out.pose_t_ns - rec.gt_t_ns[0]) / 1e9
     detect_s = 30.0 + cfg.local_grid.window_max_age_s + (cfg.gating.fail_updates + 2) * cfg.update_period_s
+    after = np.nonzero(t_s > 30.0)[0]
+    # the scenario does test something: the kidnap was noticed (a global search after it)
+    assert sum(out.diag_mode[i] == "global" for i in after) >= 3
     wrong = (t_s > detect_s) & (err > 1.0)
-    assert wrong.sum() >= 3  # the scenario does test something: it is lost for a while
     assert np.all(out.diag_level[wrong] == 1)
     sigma = np.sqrt(np.linalg.eigvalsh(out.pose_cov[wrong, :2, :2])[:, -1])
     assert np.all((sigma > cfg.output.unsure_sigma_m) | (out.diag_level[wrong] == 1))

@@ -80,7 +80,8 @@ def test_correlation_peaks_sub_bin() -> None:
     peaks = S.correlation_peaks(corr, min_ratio=0.5, separation_bins=10, max_peaks=4)
     assert len(peaks) == 2
     assert math.degrees(peaks[0][0]) == pytest.approx(40.3, abs=0.1) and peaks[0][1] == 1.0
-    assert math.degrees(peaks[1][0]) == pytest.approx(130.0, abs=0.1) and peaks[1][1] == pytest.approx(0.8, abs=0.01)
+    assert math.degrees(peaks[1][0]) == pytest.approx(130.0, abs=0.1)
+    assert peaks[1][1] == pytest.approx(0.8, abs=0.01)
     assert S.correlation_peaks(np.zeros(S.BINS), min_ratio=0.5, separation_bins=10, max_peaks=4) == []
 
 
@@ -107,7 +108,9 @@ def test_structural_offset_recovers_a_rotation(smoke_grid) -> None:  # type: ign
 # --------------------------------------------------------------------------- replays without a compass
 
 
-def _without_compass(rec: SimulationRecord, *, turn_rad: float, shift: tuple[float, float]) -> LocalizerInputs:
+def _without_compass(
+    rec: SimulationRecord, *, turn_rad: float, shift: tuple[float, float]
+) -> LocalizerInputs:
     """The run's inputs with no compass and the odometry frame turned by turn_rad and shifted (a real log's
     odometry frame: any rigid offset from the map frame)."""
     inp = inputs_from_simulation(rec)

@@ -17,6 +17,7 @@ import math
 import tempfile
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -129,7 +130,11 @@ def execute_case(case_fn: CaseFunction, spec: CaseSpec) -> CaseOutcome:
     """
     start = time.perf_counter()
     try:
-        raw = case_fn(spec)
+        with warnings.catch_warnings():
+            # a case's warnings (no compass, a recovered truncated log) would repeat once per seed on the
+            # terminal; the metrics say what happened
+            warnings.simplefilter("ignore")
+            raw = case_fn(spec)
         if not isinstance(raw, Mapping):
             raise TypeError(f"case function returned {type(raw).__name__}, expected a metrics mapping")
         metrics = json_clean(raw)

@@ -349,9 +349,11 @@ def figure_trajectories(ev: RunEvaluation, run: SimulationRecord) -> Figure:
 
 def _converged_part(s: Any) -> np.ndarray:
     """Samples of a method to size the axes by: a localizer's after convergence (its global phase can be
-    off by anything), every sample of a baseline (started at the true pose)."""
+    off by anything), a baseline's up to the first kidnap (started at the true pose, it does not feel the
+    jump: after it, its error says nothing)."""
     if s.kind is MethodKind.baseline:
-        return np.ones(s.t_s.size, dtype=bool)
+        seg = np.asarray(s.segment)
+        return seg == seg[0] if seg.size else np.ones(0, dtype=bool)
     if s.converged_mask is not None and s.converged_mask.any():
         return np.asarray(s.converged_mask, dtype=bool)
     return np.ones(s.t_s.size, dtype=bool)
@@ -359,7 +361,8 @@ def _converged_part(s: Any) -> np.ndarray:
 
 def _orientation_limit_deg(ev: RunEvaluation) -> float:
     """The orientation-error axis half-range [deg] from the data: the 99.5th percentile of |error| of every
-    method over its :func:`_converged_part` (so calibrated odometry's drift stays in view), at least 5."""
+    method over its :func:`_converged_part` (so calibrated odometry's drift stays in view until a
+    kidnap), at least 5."""
     top = 5.0
     for s in ev.series.values():
         err = np.abs(np.degrees(s.yaw_error_rad[_converged_part(s)]))
@@ -399,7 +402,8 @@ def figure_errors(ev: RunEvaluation) -> Figure:
     ax_o.set_ylabel("orientation error [deg]")
     ax_o.set_xlabel("time since run start [s]")
     ax_o.set_ylim(0.0, _orientation_limit_deg(ev))
-    ax_o.set_title("Orientation error |wrap(yaw_est − yaw_gt)| (axis: every method after convergence)")
+    ax_o.set_title("Orientation error |wrap(yaw_est − yaw_gt)| (axis: localizers after convergence, "
+                   "baselines up to a kidnap)")
     return fig
 
 
@@ -430,7 +434,7 @@ def figure_orientation(ev: RunEvaluation) -> Figure:
     ax_e.set_xlabel("time since run start [s]")
     lim = _orientation_limit_deg(ev)
     ax_e.set_ylim(-lim, lim)
-    ax_e.set_title("orientation error (axis: every method after convergence)")
+    ax_e.set_title("orientation error (axis: localizers after convergence, baselines up to a kidnap)")
     return fig
 
 

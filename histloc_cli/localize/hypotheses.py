@@ -170,7 +170,7 @@ def _select_candidates(
     sep2 = separation_m * separation_m
     everything = np.arange(n)
     if not (sep2 > 0.0 and n_finite > 2 * top):
-        return _nms_scan(xy, score, everything, alive, sep2, count, 0, out)
+        return _nms_scan(xy, score, everything, alive, sep2, count, int(0), out)  # noqa: UP018 - int(), not a literal: one signature
     finite = np.empty(n_finite, dtype=np.float64)
     j = 0
     for m in range(n):
@@ -179,7 +179,7 @@ def _select_candidates(
             j += 1
     thr = kth_smallest(finite, n_finite - top)  # the top-th largest finite score (= np.partition's)
     best_idx = np.flatnonzero(alive & (score >= thr))
-    k = _nms_scan(xy, score, best_idx, alive, sep2, count, 0, out)
+    k = _nms_scan(xy, score, best_idx, alive, sep2, count, int(0), out)  # noqa: UP018
     if k == count:
         return k
     # the best ones are used up: every other finite position is alive unless near an earlier choice

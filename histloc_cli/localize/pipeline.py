@@ -406,13 +406,7 @@ class _Localizer:
         ):
             if self._tracking_step(hx, hy, u, dist_m):
                 return
-            if self.false_alarm(hx, hy):
-                self.monitor.reset()  # the track holds: the gate restarts its count
-                self.n_false_alarms += 1
-                self._tracking_step(hx, hy, u, dist_m)
-                return
-            self.enter_global()  # the tracked hypothesis failed its gate fail_updates times in a row
-            return self.position_update(hx, hy, u, dist_m, have_data)
+            return self._track_failed(hx, hy, u, dist_m, have_data)
         search_fused = (
             have_data
             and self.fused_steps
@@ -442,8 +436,7 @@ class _Localizer:
                 if m is None:  # predicted off the map's free space: no node to match against
                     log_l[i] = self.kappa * math.log(1e-6)
                     if self.mode == MODE_TRACKING and self.monitor.record(0.0, False):
-                        self.enter_global()
-                        return self.position_update(hx, hy, u, dist_m, have_data)
+                        return self._track_failed(hx, hy, u, dist_m, have_data)
                     continue
                 ok = m.inside
                 if self.mode == MODE_TRACKING:
@@ -460,8 +453,7 @@ class _Localizer:
                             m, ok = m2, True
                             R[i] = self.R * widen * widen
                     if failed:
-                        self.enter_global()
-                        return self.position_update(hx, hy, u, dist_m, have_data)
+                        return self._track_failed(hx, hy, u, dist_m, have_data)
                 if ok:
                     # R[i] @ diag(d): each column scaled (the same products, without a matrix product)
                     R[i] = R[i] * ((m.sigma_m / self.cfg.imm.measurement_sigma_m) ** 2)[None, :]
@@ -545,6 +537,19 @@ class _Localizer:
         if j < 0:
             return None
         return self.kappa * math.log(max(m.score, 1e-12)) - float(node_log_l[j])
+
+    def _track_failed(
+        self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float, have_data: bool
+    ) -> None:
+        """The tracked hypothesis failed its gate fail_updates times in a row (the state is as before this
+        update): a false alarm keeps the track (the monitor restarts and the update is made again),
+        otherwise the global search starts (kidnapping)."""
+        if self.false_alarm(hx, hy):
+            self.monitor.reset()
+            self.n_false_alarms += 1
+        else:
+            self.enter_global()
+        return self.position_update(hx, hy, u, dist_m, have_data)
 
     def false_alarm(self, hx: np.ndarray, hy: np.ndarray) -> bool:
         """After fail_updates missed gates: True when the tracked position still matches at least as well as

@@ -163,7 +163,7 @@ def map_reference_polar(
         rng[k] = r if echo[k] else 0.0
     n = grid[0]
     states = np.empty((n, n), dtype=np.int8)
-    _grid_and_polar(placed, rng, half_angle_rad, echo, grid, ovt, threshold, True, states, polar)
+    _grid_and_polar(placed, rng, half_angle_rad, echo, grid, ovt, threshold, bool(True), states, polar)  # noqa: UP018
     sectors = polar.shape[0]
     nonzero = 0
     for i in range(sectors):
@@ -514,7 +514,7 @@ def tracking_step(
     z = np.zeros((1, 2))
     valid = np.zeros(1, dtype=np.bool_)
     m = np.empty(6)
-    inside = window_match(maps, hx, hy, xp[0], S, 1, match, scale2, m)
+    inside = window_match(maps, hx, hy, xp[0], S, int(1), match, scale2, m)  # noqa: UP018 - not a literal
     if math.isnan(m[0]):  # predicted off the map's free space: a missed gate
         monitor_counts[1] += 1
         if monitor_counts[1] >= fail_updates:
@@ -544,7 +544,7 @@ def tracking_step(
         if failed:
             return TRACK_FAILED
         if ok:
-            _accept(m, laplace_noise, sigma_m, 0, R, z, valid)
+            _accept(m, laplace_noise, sigma_m, int(0), R, z, valid)  # noqa: UP018
     _update(xp_m, Pp_m, c, z, R, valid, x_out, P_out, mu_out)
     _combine(x_out, P_out, mu_out, xc, Pc)
     return TRACK_OK
