@@ -150,9 +150,13 @@ def test_time_plots_draw_localizers_on_top_and_keep_odometry_in_view(case: tuple
         z = {ln.get_label(): ln.get_zorder() for ln in ax.lines}
         assert z["histloc"] > z["calibrated odometry"] > z["odometry + compass"]
         odo = next(ln for ln in ax.lines if ln.get_label() == "calibrated odometry")
+        t = np.asarray(odo.get_xdata(), dtype=np.float64)
         y = np.abs(np.asarray(odo.get_ydata(), dtype=np.float64))
+        kidnap_s = float(ev.ground_truth.seconds(ev.ground_truth.kidnap_t_ns)[0])
+        before = t < kidnap_s  # after a kidnap the baselines (which do not feel it) say nothing
         lo, hi = ax.get_ylim()
-        assert np.mean((y >= lo) & (y <= hi)) >= 0.99  # odometry's drift stays on the axis
+        assert before.sum() > 100
+        assert np.mean((y[before] >= lo) & (y[before] <= hi)) >= 0.99  # odometry's drift stays on the axis
 
 
 def test_belief_entropy() -> None:

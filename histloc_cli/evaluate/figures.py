@@ -882,8 +882,10 @@ def _draw_job(index: int) -> bytes | None:
 
 def figure_workers(n_jobs: int) -> int:
     """How many processes draw the figures: ``HISTLOC_FIGURE_WORKERS``, else the usable cores (at most 2:
-    more buys nothing for seven figures), 1 where forking is not available or not allowed (a daemonic
-    worker of ``histloc regress``, or a platform without ``fork``)."""
+    more buys nothing for seven figures) unless the 1-minute load average already fills them (measured
+    at a load of 3.5 on 2 cores: 2 workers 4.15 s, 1 process 3.81 s for the paper run's report), and 1
+    where forking is not available or not allowed (a daemonic worker of ``histloc regress``, or a
+    platform without ``fork``)."""
     import multiprocessing
     import os
 
@@ -896,6 +898,12 @@ def figure_workers(n_jobs: int) -> int:
     else:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         wanted = min(2, cores)
+        try:
+            busy = os.getloadavg()[0] >= cores  # every core taken already: a second worker only adds work
+        except OSError:
+            busy = False
+        if busy:
+            wanted = 1
     if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
         return 1
     return max(1, min(wanted, n_jobs))

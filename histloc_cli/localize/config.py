@@ -122,8 +122,8 @@ class LocalGridConfig(_Model):
     # readings accumulated (with odometry) into one local grid; 24 = 1.5 ring cycles of 16 sonars
     # (paper_office, 20 seeds: 16 / 24 / 32 / 48 / 64 swept, docs/localizer.md)
     window_readings: Annotated[int, Field(ge=1, le=4096)] = 24
-    # laser beams: 360 = 2 Intel scans of 180 (on the Intel log with the true heading the node nearest the
-    # truth ranked first in 56 % of the updates with 360, 59 % with 720, 33 % with 1440; 360 halves the cost)
+    # laser beams: 360 = 2 Intel scans of 180 (with the true heading about the same ranking of the true node
+    # as 720 beams, measured with a loader of our own in development; half the cost)
     window_readings_laser: Annotated[int, Field(ge=1, le=100000)] = 360
     window_max_age_s: PeriodS = 4.0  # readings older than this are dropped from the window
     # auto (compass where it passes the innovation gate, the estimate where not) beat both others on the
@@ -168,10 +168,10 @@ class MatchConfig(_Model):
     # Integer weights of the O, E, U terms of eq. 1 (the paper: 1, 1, 1). Switchable change: U counted
     # with 0, because the unknown cells outnumber the rest and flatten the score over shifts (measured).
     channel_weights: tuple[int, int, int] = (1, 1, 0)
-    # The same for a laser log. Measured on the Intel log with the true heading (bench/sweep_recorded.py):
-    # the node nearest the truth scored best of all nodes farther than 2 m in 38 % of the updates with
-    # (1, 1, 0), 59 % with (1, 0, 0), 56 % with (4, 1, 0), 2 % with (1, 1, 1): a laser's free cells, dense
-    # out to the grid's edge, agree with the visibility model less well than its end points do.
+    # The same for a laser log. With the true heading (bench/sweep_recorded.py rank), the node nearest the
+    # truth scored best of all nodes farther than 2 m in 44 % (Intel) / 17 % (Freiburg 079) of the updates
+    # with (1, 1, 0), 59 % / 29 % with (1, 0, 0): a laser's free cells, dense out to the grid's edge, agree
+    # with the visibility model less well than its end points do.
     channel_weights_laser: tuple[int, int, int] = (1, 0, 0)
     # L = (M_x* M_y*)^exponent: exponent 1 is eq. 2 as written
     likelihood_exponent: PosFloat = 8.0
@@ -262,8 +262,8 @@ class GatingConfig(_Model):
     # smoothed (exponential, weight challenge_alpha for the newest). Below challenge_unsure_nats the level
     # is WARN (the localizer does not claim to be sure); below challenge_exit_nats challenge_exit_checks
     # times in a row the track is left. Measured on the Intel log with the true heading
-    # (bench/sweep_recorded.py): smoothed margin at the true pose median -0.3, 5th percentile -7.3 nats;
-    # 1 m off median -5.5, 2 m off -11.0 (95th percentile -6.2). 0 = off. Every 3rd update: a global step
+    # (bench/sweep_recorded.py margin): smoothed margin (every 8th update) at the true pose median -0.2,
+    # 5th percentile -6.7 nats; 1 m off median -5.1 (95th percentile -1.0), 2 m off -11.0 (-5.3). 0 = off. Every 3rd update: a global step
     # costs about 2-5 tracking updates on a 1000-3000-node map.
     challenge_every: Annotated[int, Field(ge=0)] = 3
     challenge_alpha: OpenProb = 0.5

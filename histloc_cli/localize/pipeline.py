@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from histloc_cli.errors import LogFormatError, MapError
 from histloc_cli.localize import imm, structure
 from histloc_cli.localize.config import (
     HeadingSource,
@@ -654,6 +655,13 @@ def localize_inputs(
         if hybrid_map is not None
         else build_hybrid_map(inputs.grid, cfg, range_max_m=inputs.sonar_range_max_m)
     )
+    if hmap.n_nodes == 0:
+        raise MapError(
+            "the map has no place for a hybrid-map node (free cells with hybrid_map.node_clearance_m "
+            f"= {cfg.hybrid_map.node_clearance_m} m of clearance): nothing to localize against",
+            file=inputs.source_log or None,
+            field="hybrid_map",
+        )
     replay = _Replay(inputs, cfg, hmap)
     replay.load_kernels()
     for k in range(replay.n_upd):
@@ -663,7 +671,16 @@ def localize_inputs(
             replay.diag_cpu[k] = (time.thread_time() - t0) * 1e3
         if progress is not None:
             progress(k + 1, replay.n_upd)
-    return replay.record()
+    record = replay.record()
+    bad = ~np.isfinite(record.pose).all(axis=1)
+    if bad.any():  # never write a NaN estimate (inputs are checked where they enter; this is the last net)
+        k = int(np.flatnonzero(bad)[0])
+        raise LogFormatError(
+            f"the localizer produced a non-finite estimate at update {k} "
+            f"(t = {(int(record.pose_t_ns[k]) - int(record.pose_t_ns[0])) / 1e9:.2f} s); no output written",
+            file=inputs.source_log or None,
+        )
+    return record
 
 
 @dataclass

@@ -160,6 +160,14 @@ def kld_resample(
     """
     m = order.shape[0]
     n_old = cum_weights.shape[0]
+    # the particle under each pointer, in one walk over the cumulative weights (Table 4.4's loop)
+    under = np.empty(m, dtype=np.int64)
+    i = 0
+    for j in range(m):
+        u = (r + j) / m
+        while i < n_old - 1 and cum_weights[i] < u:
+            i += 1
+        under[j] = i
     touched = np.empty(m, dtype=np.int64)
     k = 0
     n = 0
@@ -171,10 +179,7 @@ def kld_resample(
             out[n, 2] = random_poses[t, 2]
             n_random += 1
         else:
-            u = (r + order[t]) / m
-            i = np.searchsorted(cum_weights, u)  # first i with cum[i] >= u (Table 4.4's walk)
-            if i >= n_old:
-                i = n_old - 1
+            i = under[order[t]]  # first i with cum[i] >= (r + order[t]) / m
             out[n, 0] = poses[i, 0]
             out[n, 1] = poses[i, 1]
             out[n, 2] = poses[i, 2]

@@ -1,0 +1,279 @@
+"""The localizer on the recorded data sets: windows of a real log from several start times, and two
+diagnostics of the observation model. Prints one line per configuration (the figures quoted in
+docs/localizer.md, "Real logs").
+
+Usage (from the repository root)::
+
+    .venv/bin/python bench/sweep_recorded.py windows --dataset intel [--sonar] [--true-heading] \
+        [--starts 0,250,...] [--duration 150] [--variant NAME:key=value,key=value ...]
+    .venv/bin/python bench/sweep_recorded.py rank --dataset intel [--variant ...]
+    .venv/bin/python bench/sweep_recorded.py margin --dataset intel [--offset 0 1 2 5]
+
+* ``windows``: each start time replays ``--duration`` seconds (the localizer is told nothing of the start);
+  per window the held lock (metrics.held_lock_index: error < 0.5 m, then < 1 m for the next 10 m of
+  travel), RMSE and the fraction over 1 m after it, and the time at level OK while more than 1 m off.
+  ``--true-heading`` feeds the true heading as a compass (isolates the position part from the heading).
+* ``rank``: with the true heading, how often the node nearest the truth scores best among all nodes
+  farther than 2 m (eq. 1-2 over the whole map, every 40th update).
+* ``structure``: every 2 s, the error of the structural heading candidate nearest the truth (modulo 180°).
+* ``margin``: the tracking challenger's smoothed margin (gating.challenge_*) at the true pose and at
+  poses ``--offset`` metres off.
+
+The data set is imported once (histloc import carmen, with its corrected log as truth) into
+``/tmp/histloc_recorded``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from histloc_cli.evaluate.metrics import held_lock_index  # noqa: E402
+from histloc_cli.localize import LocalizerConfig, localize_inputs  # noqa: E402
+from histloc_cli.localize.hybrid_map import build_hybrid_map  # noqa: E402
+from histloc_cli.localize.inputs import LocalizerInputs, read_inputs  # noqa: E402
+from histloc_cli.localize.pipeline import _Replay, best_far_node  # noqa: E402
+from histloc_cli.localize.step_kernels import weighted_histograms  # noqa: E402
+
+DATASETS = {
+    "intel": ("data/datasets/intel/intel.clf.bz2", "data/datasets/intel/intel-corrected.log.gz",
+              "data/maps/intel_lab_gfs.yaml"),
+    "fr079": ("data/datasets/fr079/fr079.clf.bz2", "data/datasets/fr079/fr079-corrected.log.gz",
+              "data/maps/fr079_from_log.yaml"),
+}  # fmt: skip
+
+
+def imported(dataset: str, *, sonar: bool) -> Path:
+    """The data set as an imported MCAP (made once)."""
+    from histloc_cli.recorded.importer import import_carmen
+    from histloc_cli.recorded.writer import write_recorded
+
+    raw, truth, map_yaml = (ROOT / p for p in DATASETS[dataset])
+    out = Path("/tmp/histloc_recorded") / f"{dataset}{'_sonar' if sonar else ''}.mcap"
+    if not out.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        log, _ = import_carmen(raw, truth_path=truth, map_path=map_yaml, sonar_from_laser=sonar)
+        write_recorded(log, out)
+    return out
+
+
+def truth_of(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    from histloc_cli.recorded.writer import load_recorded
+
+    log = load_recorded(path)
+    return log.gt_t_ns, log.gt_pose
+
+
+def config_of(variant: str) -> tuple[str, LocalizerConfig]:
+    """``NAME:key=value,key=value`` (dotted LocalizerConfig keys, YAML values) -> (name, config)."""
+    name, _, body = variant.partition(":")
+    tree: dict[str, Any] = {}
+    for item in filter(None, re.split(r",(?=[\w.]+=)", body)):
+        key, _, value = item.partition("=")
+        node = tree
+        *parents, leaf = key.strip().split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = yaml.safe_load(value)
+    return name or "base", LocalizerConfig.model_validate(tree)
+
+
+def window_inputs(inp: LocalizerInputs, a_ns: int, b_ns: int) -> LocalizerInputs:
+    r = (inp.reading_t_ns >= a_ns) & (inp.reading_t_ns < b_ns)
+    o = (inp.odom_t_ns >= a_ns) & (inp.odom_t_ns < b_ns)
+    return dataclasses.replace(
+        inp, reading_t_ns=inp.reading_t_ns[r], reading_mount=inp.reading_mount[r],
+        reading_range_m=inp.reading_range_m[r], reading_half_angle_rad=inp.reading_half_angle_rad[r],
+        reading_range_max_m=inp.reading_range_max_m[r], reading_is_laser=inp.reading_is_laser[r],
+        odom_t_ns=inp.odom_t_ns[o], odom_pose=inp.odom_pose[o],
+    )  # fmt: skip
+
+
+def with_true_heading(inp: LocalizerInputs, gt_t: np.ndarray, gt: np.ndarray) -> LocalizerInputs:
+    t = np.arange(int(inp.odom_t_ns[0]), int(inp.odom_t_ns[-1]), 100_000_000, dtype=np.int64)
+    yaw = np.interp(t, gt_t, np.unwrap(gt[:, 2]))
+    return dataclasses.replace(inp, compass_t_ns=t, compass_heading_rad=(yaw + np.pi) % (2 * np.pi) - np.pi)
+
+
+def truth_at(t_ns: np.ndarray, gt_t: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(t_ns, gt_t, gt[:, 0]), np.interp(t_ns, gt_t, gt[:, 1]),
+                            np.interp(t_ns, gt_t, np.unwrap(gt[:, 2]))])  # fmt: skip
+
+
+def run_windows(args: argparse.Namespace) -> None:
+    path = imported(args.dataset, sonar=args.sonar)
+    gt_t, gt = truth_of(path)
+    starts = [float(s) for s in args.starts.split(",")]
+    for variant in args.variant or ["base:"]:
+        name, cfg = config_of(variant)
+        cfg = cfg.model_copy(update={"local_grid": cfg.local_grid.model_copy(
+            update={"heading_source": "compass"} if args.true_heading else {})})  # fmt: skip
+        inp = read_inputs(path, cfg)
+        rows, wall, n_upd = [], 0.0, 0
+        for s in starts:
+            a = int(gt_t[0] + s * 1e9)
+            b = a + int(args.duration * 1e9)
+            if b > gt_t[-1]:
+                continue
+            w = window_inputs(inp, a, b)
+            if args.true_heading:
+                w = with_true_heading(w, gt_t, gt)
+            t0 = time.perf_counter()
+            rec = localize_inputs(w, config=cfg, record_timing=False)
+            wall += time.perf_counter() - t0
+            n_upd += rec.pose_t_ns.size
+            inside = (rec.pose_t_ns >= gt_t[0]) & (rec.pose_t_ns <= gt_t[-1])
+            tr = truth_at(rec.pose_t_ns[inside], gt_t, gt)
+            err = np.hypot(*(rec.pose[inside, :2] - tr[:, :2]).T)
+            level = rec.diag_level[inside]
+            path_m = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(tr[:, :2], axis=0).T))])
+            lock = held_lock_index(err, path_m)
+            after = slice(lock, None) if lock is not None else slice(0, 0)
+            rows.append({
+                "start": s,
+                "lock_m": None if lock is None else float(path_m[lock]),
+                "rmse": float(np.sqrt(np.mean(err[after] ** 2))) if lock is not None else None,
+                "over1": float(np.mean(err[after] > 1.0)) if lock is not None else None,
+                "cw_s": float(np.sum((level == 0) & (err > 1.0)) * cfg.update_period_s),
+            })  # fmt: skip
+        held = sum(r["lock_m"] is not None and r["lock_m"] <= args.lock_within_m for r in rows)
+        rmse = [r["rmse"] for r in rows if r["rmse"] is not None]
+        cells = " ".join(_cell(r) for r in rows)
+        print(f"{args.dataset}{' sonar' if args.sonar else ''}{' true-heading' if args.true_heading else ''} "
+              f"{name}: held lock within {args.lock_within_m:g} m {held}/{len(rows)}; RMSE after lock median "
+              f"{np.median(rmse) if rmse else float('nan'):.2f} m; level OK while > 1 m: max "
+              f"{max(r['cw_s'] for r in rows):.0f} s; {n_upd / wall:.0f} updates/s | {cells}")  # fmt: skip
+
+
+def _cell(r: dict[str, Any]) -> str:
+    lock = "-" if r["lock_m"] is None else f"{r['lock_m']:.1f} m"
+    after = "" if r["rmse"] is None else f", rmse {r['rmse']:.2f}, >1m {r['over1']:.3f}"
+    return f"[{r['start']:.0f}s: lock {lock}{after}, cw {r['cw_s']:.0f} s]"
+
+
+def _observations(args: argparse.Namespace, cfg: LocalizerConfig):  # type: ignore[no-untyped-def]
+    path = imported(args.dataset, sonar=args.sonar)
+    gt_t, gt = truth_of(path)
+    inp = read_inputs(path, cfg)
+    if inp.reading_is_laser.any():
+        cfg = cfg.model_copy(update={"match": cfg.match.model_copy(
+            update={"channel_weights": cfg.match.channel_weights_laser})})  # fmt: skip
+    hmap = build_hybrid_map(inp.grid, cfg, range_max_m=inp.sonar_range_max_m)
+    replay = _Replay(inp, cfg, hmap)
+    loc = replay.branches[0]
+    n = cfg.local_grid.size_cells
+    for k in range(20, replay.n_upd, args.every):
+        if not replay.have_data_upd[k]:
+            continue
+        tx, ty, tth = truth_at(replay.upd_t[k : k + 1], gt_t, gt)[0]
+        seen, _placed, _ = replay.observe(k, float(tth))
+        hx = np.empty((n, 3), np.int32)
+        hy = np.empty((n, 3), np.int32)
+        weighted_histograms(seen.states, loc.w, hx, hy)
+        yield loc, hmap, hx, hy, float(tx), float(ty)
+
+
+def run_rank(args: argparse.Namespace) -> None:
+    for variant in args.variant or ["base:"]:
+        name, cfg = config_of(variant)
+        ranks = []
+        for loc, hmap, hx, hy, tx, ty in _observations(args, cfg):
+            _xy, log_l = loc.global_step(hx, hy)
+            d = np.hypot(hmap.node_xy_m[:, 0] - tx, hmap.node_xy_m[:, 1] - ty)
+            if not (d < 0.75).any():
+                continue
+            ranks.append(int(np.sum(log_l[d > 2.0] > log_l[d < 0.75].max())))
+        r = np.array(ranks)
+        print(f"{args.dataset}{' sonar' if args.sonar else ''} {name}: {r.size} updates; the node nearest "
+              f"the truth best {np.mean(r == 0):.2f}, in the best 5 {np.mean(r < 5):.2f}, "
+              f"best 20 {np.mean(r < 20):.2f}")
+
+
+def run_margin(args: argparse.Namespace) -> None:
+    _name, cfg = config_of(args.variant[0] if args.variant else "base:")
+    rng = np.random.default_rng(0)
+    for off in args.offset:
+        margins = []
+        for loc, _hmap, hx, hy, tx, ty in _observations(args, cfg):
+            a = rng.uniform(0.0, 2.0 * math.pi)
+            px, py = tx + off * math.cos(a), ty + off * math.sin(a)
+            m = loc.match_in_window(hx, hy, np.array([px, py]), np.eye(2) * 0.05)
+            if m is None:
+                continue
+            xy, log_l = loc.global_step(hx, hy)
+            j = best_far_node(xy, log_l, px, py, cfg.hypotheses.challenger_distance_m)
+            margins.append(loc.kappa * math.log(max(m.score, 1e-12)) - float(log_l[j]))
+        a_ = cfg.gating.challenge_alpha
+        ema, e = [], None
+        for v in margins:
+            e = v if e is None else (1 - a_) * e + a_ * v
+            ema.append(e)
+        x = np.array(ema)
+        print(f"{args.dataset} {off:g} m off: {x.size} updates; smoothed margin median {np.median(x):.1f}, "
+              f"5th percentile {np.percentile(x, 5):.1f}, 95th {np.percentile(x, 95):.1f} nats")
+
+
+def run_structure(args: argparse.Namespace) -> None:
+    """Error of the structural heading (the candidate nearest the truth, modulo 180 deg) every 2 s."""
+    path = imported(args.dataset, sonar=args.sonar)
+    gt_t, gt = truth_of(path)
+    for variant in args.variant or ["base:"]:
+        name, cfg = config_of(variant)
+        inp = read_inputs(path, cfg)
+        hmap = build_hybrid_map(inp.grid, cfg, range_max_m=inp.sonar_range_max_m)
+        replay = _Replay(inp, cfg, hmap)
+        if replay.structure is None:
+            raise SystemExit("the structural heading is off for this log and configuration")
+        step = max(1, int(round(2.0 / cfg.update_period_s)))
+        errs = []
+        for k in range(step, replay.n_upd, step):
+            t_k = replay.upd_t[k : k + 1]
+            if not gt_t[0] <= t_k[0] <= gt_t[-1]:
+                continue
+            offsets = replay.structural_offsets(k)
+            if not offsets:
+                errs.append(math.nan)
+                continue
+            true_off = float(truth_at(t_k, gt_t, gt)[0, 2]) - float(replay.odo_upd[k][2])
+            wrapped = ((d - true_off + math.pi / 2) % math.pi - math.pi / 2 for d, _ in offsets)
+            errs.append(min((math.degrees(w) for w in wrapped), key=abs))
+        e = np.array(errs)
+        v = np.abs(e[np.isfinite(e)])
+        signed = float(np.median(e[np.isfinite(e)]))
+        label = f"{args.dataset}{' sonar' if args.sonar else ''} {name}"
+        print(f"{label}: {e.size} readings, {v.size / e.size:.2f} with a peak; error median "
+              f"{np.median(v):.1f} deg, within 3 deg {np.mean(v < 3):.2f}, 90th percentile "
+              f"{np.percentile(v, 90):.1f} deg (signed median {signed:+.1f})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure"])
+    ap.add_argument("--dataset", choices=sorted(DATASETS), default="intel")
+    ap.add_argument("--sonar", action="store_true", help="the pseudo-sonar import (8 front sonars)")
+    ap.add_argument("--true-heading", action="store_true", help="feed the true heading as a compass")
+    ap.add_argument("--starts", default="0,250,500,750,1000,1250,1500,1750,2000,2250")
+    ap.add_argument("--duration", type=float, default=150.0)
+    ap.add_argument("--lock-within-m", type=float, default=20.0)
+    ap.add_argument("--variant", action="append")
+    ap.add_argument("--every", type=int, default=40, help="rank / margin: every N-th update")
+    ap.add_argument("--offset", type=float, nargs="*", default=[0.0, 1.0, 2.0, 5.0])
+    args = ap.parse_args()
+    runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure}
+    runs[args.analysis](args)
+
+
+if __name__ == "__main__":
+    main()
