@@ -15,6 +15,7 @@ recorded:
   carmen: ../data/datasets/fr079/fr079.clf.bz2
   truth: ../data/datasets/fr079/fr079-corrected.log.gz
   start_offsets_s: [0, 76, 152, 228, 304, 380, 456, 532, 608, 684]   # seed s starts at offsets[s % 10]
+# The replay runs and is scored (the issue's targets and where each method stands: README, "Real
+# recorded logs"); run both methods with --method histloc,mcl.
 expect:
-  histloc.position_rmse_m: {min: 0}
   odometry.position_rmse_m: {min: 0}

@@ -15,6 +15,7 @@ recorded:
   carmen: ../data/datasets/intel/intel.clf.bz2
   truth: ../data/datasets/intel/intel-corrected.log.gz
   start_offsets_s: [0, 230, 460, 690, 920, 1150, 1380, 1610, 1840, 2070]   # seed s starts at offsets[s % 10]
+# The replay runs and is scored (the issue's targets and where each method stands: README, "Real
+# recorded logs"); run both methods with --method histloc,mcl.
 expect:
-  histloc.position_rmse_m: {min: 0}
   odometry.position_rmse_m: {min: 0}

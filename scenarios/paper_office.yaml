@@ -34,6 +34,8 @@ goals:
   - {x_m: 15.0, y_m: 20.3}    # inside that office
   - {x_m: 12.0, y_m: 11.0}    # south end of the east corridor
   - {x_m: 14.5, y_m: 5.2}     # back in the hall, in front of the lift
+# both localizers on every case: the paper's method and the Monte Carlo baseline (AMCL's filter)
+methods: [histloc, mcl]
 expect:
   histloc.converged: true
   histloc.convergence_distance_m: {max: 15.0}
@@ -41,3 +43,6 @@ expect:
   histloc.converged_rate: {min: 0.98}
   histloc.position_rmse_converged_m: {max: 0.15}
   histloc.orientation_rmse_deg: {max: 5.0}
+  mcl.converged_rate: {min: 0.9}
+  # the paper's method at least as reliable as the baseline (20 seeds measured: 1.0 both)
+  histloc.success_rate >= mcl.success_rate: true

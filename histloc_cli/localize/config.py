@@ -263,10 +263,13 @@ class GatingConfig(_Model):
     # is WARN (the localizer does not claim to be sure); below challenge_exit_nats challenge_exit_checks
     # times in a row the track is left. Measured on the Intel log with the true heading
     # (bench/sweep_recorded.py margin): smoothed margin (every 8th update) at the true pose median -0.2,
-    # 5th percentile -6.7 nats; 1 m off median -5.1 (95th percentile -1.0), 2 m off -11.0 (-5.3). 0 = off. Every 3rd update: a global step
-    # costs about 2-5 tracking updates on a 1000-3000-node map.
-    challenge_every: Annotated[int, Field(ge=0)] = 3
-    challenge_alpha: OpenProb = 0.5
+    # 5th percentile -6.7 nats; 1 m off median -5.1 (95th percentile -1.0), 2 m off -11.0 (-5.3). Every 8th
+    # update with a weight of 0.7: on 150 s Intel windows from 10 start times (bench/sweep_recorded.py
+    # windows) the longest time at level OK while > 1 m off was 34 s (every 3rd update, weight 0.5: 33 s;
+    # off: 42 s), the other figures equal, at a third of every-3rd's cost (a global step costs 2-5
+    # tracking updates on a 1000-3000-node map). 0 = off.
+    challenge_every: Annotated[int, Field(ge=0)] = 8
+    challenge_alpha: OpenProb = 0.7
     challenge_unsure_nats: float = -3.0
     challenge_exit_nats: float = -10.0
     challenge_exit_checks: Annotated[int, Field(ge=1)] = 3
