@@ -1163,7 +1163,7 @@ class _Replay:
         lg, oc = cfg.local_grid, cfg.orientation
         t = int(self.upd_t[k])
         weights = [math.exp(b.log_w) for b in self.branches]
-        bi = int(np.argmax(weights))
+        bi = 0 if len(weights) == 1 else max(range(len(weights)), key=weights.__getitem__)
         loc = self.branches[bi]
         if loc.mode == MODE_TRACKING and self.first_tracking_update < 0:
             self.first_tracking_update = k
@@ -1190,7 +1190,13 @@ class _Replay:
             if several:
                 cov_xy = weights[bi] * cov_xy
             hp_list, pr_list = [], []
-            for wb, other in zip(weights, self.branches, strict=True):
+            if not several:  # one heading: its hypotheses as they are
+                hp = np.empty((len(hyps), 3))
+                hp[:, :2] = xy
+                hp[:, 2] = loc.theta_hat
+                hp_list.append(hp)
+                pr_list.append(p)
+            for wb, other in zip(weights, self.branches if several else [], strict=False):
                 if not len(other.hyps):
                     continue
                 oxy, o_cov = other.hyps.state.combined()
@@ -1198,7 +1204,7 @@ class _Replay:
                 hp[:, :2] = oxy
                 hp[:, 2] = other.theta_hat
                 hp_list.append(hp)
-                pr_list.append(other.hyps.p * wb if several else other.hyps.p)
+                pr_list.append(other.hyps.p * wb)
                 if other is not loc:
                     # the other headings' hypotheses are part of the belief: their mass around the estimate
                     do = oxy - xy[b]
@@ -1206,8 +1212,8 @@ class _Replay:
                                                 o_cov + do[:, :, None] * do[:, None, :])  # fmt: skip
             pose[k] = (xy[b, 0], xy[b, 1], loc.theta_hat)
             pose_cov[k, :2, :2] = cov_xy
-            hp_all = np.concatenate(hp_list)
-            pr_all = np.concatenate(pr_list)
+            hp_all = hp_list[0] if len(hp_list) == 1 else np.concatenate(hp_list)
+            pr_all = pr_list[0] if len(pr_list) == 1 else np.concatenate(pr_list)
             self.hyp_pose_list.append(hp_all)
             self.hyp_prob_list.append(pr_all)
             self.n_total += hp_all.shape[0]
