@@ -173,9 +173,8 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
     (``cpu_ms_per_update``), so CI can bound the localizer's speed too.
     """
     from histloc_cli.evaluate.metrics import evaluate_run
-    from histloc_cli.localize import localize
     from histloc_cli.log.reader import load_localization, load_simulation
-    from histloc_cli.log.writer import write_localization, write_simulation
+    from histloc_cli.log.writer import write_simulation
     from histloc_cli.scenario import LoadedScenario, parse_scenario
     from histloc_cli.simulate import simulate
 
@@ -183,22 +182,10 @@ def run_case(spec: CaseSpec) -> dict[str, Any]:
     if scenario.recorded is not None:
         return run_recorded_case(spec)
     loaded = LoadedScenario(scenario=scenario, path=Path(spec.scenario_path), text=spec.scenario_text)
-    config = _load_localizer_config(spec)
     with tempfile.TemporaryDirectory(prefix="histloc-case-") as tmp:
         run_path = Path(tmp) / "run.mcap"
         write_simulation(simulate(loaded, seed=spec.seed), run_path)
-        loc_paths: dict[str, Path] = {}
-        for method in dict.fromkeys(spec.methods):
-            loc_path = Path(tmp) / f"loc_{method}.mcap"
-            if method == "mcl":
-                from histloc_cli.localize.mcl import localize_mcl
-
-                write_localization(localize_mcl(run_path, config=_load_mcl_config(spec)), loc_path)
-            elif method == "histloc":
-                write_localization(localize(run_path, config=config), loc_path)
-            else:
-                raise ValueError(f"unknown localization method {method!r}; expected histloc or mcl")
-            loc_paths[method] = loc_path
+        loc_paths = _localize_every_method(spec, run_path, Path(tmp))
         metrics = evaluate_run(
             load_simulation(run_path), {m: load_localization(p) for m, p in loc_paths.items()}
         )
@@ -235,9 +222,7 @@ def run_recorded_case(spec: CaseSpec) -> dict[str, Any]:
     """
     from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.evaluate.truth import load_run
-    from histloc_cli.localize import localize
     from histloc_cli.log.reader import load_localization
-    from histloc_cli.log.writer import write_localization
     from histloc_cli.maps import load_map
     from histloc_cli.recorded.replay import replay_window
     from histloc_cli.scenario import LoadedScenario, parse_scenario
@@ -252,7 +237,6 @@ def run_recorded_case(spec: CaseSpec) -> dict[str, Any]:
     def here(p: str | None) -> Path | None:
         return None if p is None else (Path(p) if Path(p).is_absolute() else base / p)
 
-    config = _load_localizer_config(spec)
     with tempfile.TemporaryDirectory(prefix="histloc-case-") as tmp:
         run_path = Path(tmp) / "run.mcap"
         replayed = replay_window(
@@ -267,22 +251,32 @@ def run_recorded_case(spec: CaseSpec) -> dict[str, Any]:
             out_path=run_path,
             cache_dir=Path(spec.recorded_cache_dir) if spec.recorded_cache_dir else None,
         )
-        loc_paths: dict[str, Path] = {}
-        for method in dict.fromkeys(spec.methods):
-            loc_path = Path(tmp) / f"loc_{method}.mcap"
-            if method == "mcl":
-                from histloc_cli.localize.mcl import localize_mcl
-
-                write_localization(localize_mcl(run_path, config=_load_mcl_config(spec)), loc_path)
-            elif method == "histloc":
-                write_localization(localize(run_path, config=config), loc_path)
-            else:
-                raise ValueError(f"unknown localization method {method!r}; expected histloc or mcl")
-            loc_paths[method] = loc_path
+        loc_paths = _localize_every_method(spec, run_path, Path(tmp))
         run = load_run(run_path).record
         metrics = dict(evaluate_run(run, {m: load_localization(p) for m, p in loc_paths.items()}))
     metrics["recorded"] = replayed
     return metrics
+
+
+def _localize_every_method(spec: CaseSpec, run_path: Path, folder: Path) -> dict[str, Path]:
+    """Localize ``run_path`` with every method of ``spec.methods`` into ``folder/loc_METHOD.mcap``."""
+    from histloc_cli.localize import localize
+    from histloc_cli.log.writer import write_localization
+
+    config = _load_localizer_config(spec)
+    loc_paths: dict[str, Path] = {}
+    for method in dict.fromkeys(spec.methods):
+        loc_path = folder / f"loc_{method}.mcap"
+        if method == "mcl":
+            from histloc_cli.localize.mcl import localize_mcl
+
+            write_localization(localize_mcl(run_path, config=_load_mcl_config(spec)), loc_path)
+        elif method == "histloc":
+            write_localization(localize(run_path, config=config), loc_path)
+        else:
+            raise ValueError(f"unknown localization method {method!r}; expected histloc or mcl")
+        loc_paths[method] = loc_path
+    return loc_paths
 
 
 def _load_mcl_config(spec: CaseSpec) -> Any:
