@@ -256,11 +256,12 @@ class GatingConfig(_Model):
     # times, a global step is run, and the track is kept (a false alarm; the monitor restarts) while the
     # tracked position's eq. 2 log-likelihood is at least the best node's farther than
     # hypotheses.challenger_distance_m plus this margin [nats]. None = the paper's rule (leave at once).
-    # paper_office / kidnapping seeds 1-10 (bench/sweep_localize.py): 0 -> -3 nats kept every accuracy
-    # figure, made paper_office's replay 17 % faster (fewer needless global searches in the twin-office
-    # corridor), kidnapping recovered 10/10 either way (worst recovery 51 -> 31 m, worst time confidently
-    # wrong 23 -> 28 s); -6 nats lost a kidnap recovery (9/10, 109 s confidently wrong).
-    exit_challenger_margin_nats: float | None = -3.0
+    # paper_office / kidnapping seeds 1-10 (bench/sweep_localize.py): -3 nats instead of 0 kept the
+    # convergence and RMSE figures and made paper_office's replay 17 % faster (fewer needless global
+    # searches in the twin-office corridor), but kept wrong tracks longer (kidnapping's worst time
+    # confidently wrong 23 -> 28 s; a kidnap test and the no-compass smoke tests failed with it); -6 nats
+    # lost a kidnap recovery (9/10, 109 s confidently wrong). Honest confidence first: 0.
+    exit_challenger_margin_nats: float | None = 0.0
     # While tracking, every challenge_every updates the tracked position's eq. 2 log-likelihood is compared
     # with the best node of a global step farther than hypotheses.challenger_distance_m; the margins are
     # smoothed (exponential, weight challenge_alpha for the newest). Below challenge_unsure_nats the level
