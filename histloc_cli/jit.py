@@ -139,7 +139,7 @@ STAGE_NAMES: dict[str, str] = {
 ENTRY_KERNEL_COMPILE_S: dict[str, float] = {
     "histloc_cli.simulate.engine._drive": 4.4,
     "histloc_cli.simulate.sonar._fire_sonars_serial": 1.7,
-    "histloc_cli.simulate.navigation._squared_distance_transform": 0.8,
+    "histloc_cli.distance.squared_distance_transform": 0.8,
     "histloc_cli.simulate.navigation._label_components": 0.5,
     "histloc_cli.simulate.world._body_overlaps": 0.4,
     "histloc_cli.simulate.compass._compass_headings": 0.3,

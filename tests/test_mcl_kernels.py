@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from histloc_cli.distance import squared_distance_transform
 from histloc_cli.localize.hybrid_map import _ray_distance
 from histloc_cli.localize.mcl.motion import odometry_deltas, sample_motion_odometry, wrap_angle
 from histloc_cli.localize.mcl.resample import (
@@ -28,7 +29,6 @@ from histloc_cli.localize.mcl.sensor import (
     COMBINE_PRODUCT,
     beam_model_loglik,
     build_likelihood_field,
-    distance_transform_sq,
     likelihood_field_loglik,
 )
 from histloc_cli.maps import GridMap
@@ -239,7 +239,7 @@ def test_distance_transform_is_exact():
         h, w = int(rng.integers(1, 18)), int(rng.integers(1, 18))
         sites = rng.random((h, w)) < rng.uniform(0.01, 0.4)
         sites[rng.integers(h), rng.integers(w)] = True
-        np.testing.assert_array_equal(distance_transform_sq(sites), naive_edt_sq(sites))
+        np.testing.assert_array_equal(squared_distance_transform(sites.astype(np.uint8)), naive_edt_sq(sites))
 
 
 @pytest.mark.parametrize("combine", [COMBINE_AMCL, COMBINE_PRODUCT])

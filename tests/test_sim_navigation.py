@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from test_sim_worlds import SMALL_WORLD
 
+from histloc_cli.distance import distance_to_obstacle_m, squared_distance_transform
 from histloc_cli.maps import GridMap, parse_world
 from histloc_cli.simulate.navigation import (
     STATUS_LOST,
@@ -16,9 +17,7 @@ from histloc_cli.simulate.navigation import (
     _label_components,
     _line_of_sight,
     _navigation_function,
-    _squared_distance_transform,
     build_navigation_grid,
-    distance_to_obstacle_m,
     navigation_function,
     reachable_cells,
 )
@@ -64,7 +63,7 @@ def test_distance_transform_equals_brute_force() -> None:
         h, w = (int(v) for v in rng.integers(1, 30, 2))
         occ = (rng.random((h, w)) < rng.uniform(0.0, 0.3)).astype(np.uint8)
         np.testing.assert_array_equal(
-            _squared_distance_transform(occ), naive.squared_distance_transform_brute(occ)
+            squared_distance_transform(occ), naive.squared_distance_transform_brute(occ)
         )
 
 
@@ -201,7 +200,7 @@ def test_navigation_grid_costs_follow_konolige() -> None:
     # distance_to_obstacle_m matches the brute-force transform
     occ = grid.occupancy == 100
     np.testing.assert_allclose(
-        distance_to_obstacle_m(occ, 0.05) ** 2 / 0.05**2, _squared_distance_transform(occ.astype(np.uint8))
+        distance_to_obstacle_m(occ, 0.05) ** 2 / 0.05**2, squared_distance_transform(occ.astype(np.uint8))
     )
 
 

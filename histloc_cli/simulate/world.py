@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from histloc_cli.distance import distance_to_obstacle_m
 from histloc_cli.jit import njit
 from histloc_cli.maps import OCCUPIED, GridMap
-from histloc_cli.simulate.navigation import distance_to_obstacle_m
 from histloc_cli.simulate.raycast import padded_occupancy
 
 _HALF_DIAGONAL = math.sqrt(0.5)  # half the diagonal of a unit cell

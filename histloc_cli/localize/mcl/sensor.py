@@ -5,9 +5,8 @@ projected into the map and scored by the distance d to the nearest occupied cell
 ``p_k = z_hit exp(-d^2 / (2 sigma_hit^2)) + z_rand / z_max``, with d capped at ``likelihood_max_dist``
 (also off the map). Readings at or beyond the maximum range carry no end point and are skipped, as AMCL
 skips them. The distances come from an exact Euclidean distance transform of the map
-(:func:`distance_transform_sq`, Felzenszwalb & Huttenlocher, "Distance Transforms of Sampled Functions",
-Theory of Computing 8, 2012: the lower envelope of parabolas, per column then per row), and the Gaussian
-factor is tabulated once per cell (:func:`build_likelihood_field`), so a lookup is one load.
+(:func:`histloc_cli.distance.distance_to_obstacle_m`, the project's one, shared with the simulator), and the
+Gaussian factor is tabulated once per cell (:func:`build_likelihood_field`), so a lookup is one load.
 
 *Beam model* (Table 6.1; AMCL ``beam``): the expected range z* is ray cast through the map from the
 particle's sensor pose with the project's grid traversal
@@ -33,6 +32,7 @@ import math
 
 import numpy as np
 
+from histloc_cli.distance import distance_to_obstacle_m
 from histloc_cli.jit import njit
 from histloc_cli.localize.hybrid_map import _ray_distance
 from histloc_cli.maps import GridMap
@@ -40,73 +40,6 @@ from histloc_cli.maps import GridMap
 COMBINE_AMCL = 0
 COMBINE_PRODUCT = 1
 
-_FAR = 1.0e20  # "infinite" squared distance for the transform (finite, so parabolas intersect)
-
-
-@njit
-def _dt_1d(f: np.ndarray, d: np.ndarray, v: np.ndarray, z: np.ndarray) -> None:
-    """1-D squared distance transform d[q] = min_p (q - p)^2 + f[p] (Felzenszwalb-Huttenlocher Alg. 1).
-
-    ``v`` (n,) int64 and ``z`` (n + 1,) float64 are work arrays.
-    """
-    n = f.shape[0]
-    k = 0
-    v[0] = 0
-    z[0] = -math.inf
-    z[1] = math.inf
-    for q in range(1, n):
-        while True:
-            p = v[k]
-            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * q - 2.0 * p)
-            if s <= z[k]:
-                k -= 1
-                if k < 0:
-                    k = 0
-                    v[0] = q
-                    z[0] = -math.inf
-                    z[1] = math.inf
-                    break
-            else:
-                k += 1
-                v[k] = q
-                z[k] = s
-                z[k + 1] = math.inf
-                break
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        p = v[k]
-        d[q] = (q - p) * (q - p) + f[p]
-
-
-@njit
-def distance_transform_sq(sites: np.ndarray) -> np.ndarray:
-    """Exact squared Euclidean distance [cells^2] from every cell to the nearest ``sites`` cell.
-
-    ``sites``: bool (H, W). Returns float64 (H, W); with no site at all every value is about 1e20.
-    Separable: the 1-D transform of every column, then of every row of the result (FH 2012, §2.2).
-    """
-    h, w = sites.shape
-    n = max(h, w)
-    f = np.empty(n)
-    d = np.empty(n)
-    v = np.empty(n, dtype=np.int64)
-    z = np.empty(n + 1)
-    out = np.empty((h, w))
-    for c in range(w):
-        for r in range(h):
-            f[r] = 0.0 if sites[r, c] else _FAR
-        _dt_1d(f[:h], d[:h], v[:h], z[: h + 1])
-        for r in range(h):
-            out[r, c] = d[r]
-    for r in range(h):
-        for c in range(w):
-            f[c] = out[r, c]
-        _dt_1d(f[:w], d[:w], v[:w], z[: w + 1])
-        for c in range(w):
-            out[r, c] = d[c]
-    return out
 
 
 def build_likelihood_field(
@@ -119,7 +52,7 @@ def build_likelihood_field(
     cells are obstacles (AMCL ``map_update_cspace``).
     """
     occupied = np.ascontiguousarray(grid.occupancy == 100)
-    dist_m = np.sqrt(distance_transform_sq(occupied)) * grid.resolution_m
+    dist_m = distance_to_obstacle_m(occupied, grid.resolution_m)  # inf without any occupied cell
     dist_m = np.minimum(dist_m, max_dist_m)
     two_s2 = 2.0 * sigma_hit_m * sigma_hit_m
     table = np.exp(-(dist_m * dist_m) / two_s2).astype(np.float32)
