@@ -889,7 +889,7 @@ class _Replay:
         var = math.radians(self.cfg.structure.gate_deg) ** 2
         keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
         w0 = max((b.log_w for b in keep), default=0.0)
-        new = [b for b in keep]
+        new = list(keep)
         for theta in candidates:
             if any(abs(_wrap(theta - b.theta_hat)) < math.radians(20.0) for b in new):
                 continue
