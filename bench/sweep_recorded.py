@@ -154,7 +154,11 @@ def run_windows(args: argparse.Namespace) -> None:
         print(f"{args.dataset}{' sonar' if args.sonar else ''}{' true-heading' if args.true_heading else ''} "
               f"{name}: held lock within {args.lock_within_m:g} m {held}/{len(rows)}; RMSE after lock median "
               f"{np.median(rmse) if rmse else float('nan'):.2f} m; level OK while > 1 m: max "
-              f"{max(r['cw_s'] for r in rows):.0f} s; {n_upd / wall:.0f} updates/s | {cells}")  # fmt: skip
+              f"{max(r['cw_s'] for r in rows):.0f} s, total {sum(r['cw_s'] for r in rows):.0f} s; > 1 m "
+              f"after "
+              f"lock {np.mean([r['over1'] for r in rows if r['over1'] is not None] or [np.nan]):.3f} (mean), "
+              f"in {sum(r['over1'] is not None and r['over1'] > 0.01 for r in rows)} windows > 1 %; "
+              f"{n_upd / wall:.0f} updates/s | {cells}")  # fmt: skip
 
 
 def _cell(r: dict[str, Any]) -> str:

@@ -74,14 +74,16 @@ def warm_up(scenarios: Sequence[Path], *, config_paths: Sequence[Path] = ()) -> 
     from numba.core import event as numba_event
 
     from histloc_cli.localize import build_hybrid_map, localize
-    from histloc_cli.localize.config import LocalizerConfig, load_localizer_config
+    from histloc_cli.localize.config import FitConfig, FitMode, LocalizerConfig, load_localizer_config
     from histloc_cli.log.reader import load_localization, load_simulation
     from histloc_cli.log.writer import write_localization, write_simulation
     from histloc_cli.maps import load_map
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
-    configs = [LocalizerConfig(), *(load_localizer_config(p) for p in config_paths)]
+    # the 2-D fit runs by default on laser logs only: switched on here, so that its kernel compiles too
+    with_fit = LocalizerConfig(fit=FitConfig(mode=FitMode.on))
+    configs = [LocalizerConfig(), with_fit, *(load_localizer_config(p) for p in config_paths)]
     mcl: tuple[Any, Any] | None
     try:
         from histloc_cli.localize.mcl import MclConfig, localize_mcl
@@ -100,7 +102,7 @@ def warm_up(scenarios: Sequence[Path], *, config_paths: Sequence[Path] = ()) -> 
                 run_path = Path(tmp) / f"run{i}.mcap"
                 loaded = load_scenario(path)
                 if i == 0:  # the hybrid map's build kernels: a build from scratch, the disk cache bypassed
-                    for config in configs:
+                    for config in (c for c in configs if c is not with_fit):  # the same map as the first
                         build_hybrid_map(load_map(loaded.map_path()), config, use_cache=False)
                 write_simulation(simulate(loaded), run_path)
                 load_simulation(run_path)

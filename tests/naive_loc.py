@@ -479,3 +479,28 @@ def circular_correlation(h_obs, h_map):  # type: ignore[no-untyped-def]
     """c[delta] = sum_k h_obs[k] h_map[(k + delta) mod B], as a loop."""
     n = len(h_obs)
     return [sum(h_obs[k] * h_map[(k + d) % n] for k in range(n)) for d in range(n)]
+
+
+# ------------------------------------------------------------------------------------------ 2-D fit
+
+
+def fit_search(ex, ey, centres, offsets, rotations, log_field, far, ox, oy, res):  # type: ignore[no-untyped-def]
+    """Twin of ``scan_fit.fit_search``: every pose of the box scored by the mean of the cells' values under
+    the turned and shifted end points (off the map: ``far``); the first best wins."""
+    rows, cols = log_field.shape
+    out = []
+    for cx, cy in centres:
+        best = (-math.inf, float(cx), float(cy), 0.0)
+        for dx, dy in offsets:
+            for rot in rotations:
+                c, s = math.cos(rot), math.sin(rot)
+                vals = []
+                for x, y in zip(ex, ey, strict=True):
+                    gx = (cx + dx - ox) / res + (c * x - s * y) / res
+                    gy = (cy + dy - oy) / res + (s * x + c * y) / res
+                    inside = 0 <= gx < cols and 0 <= gy < rows
+                    vals.append(float(log_field[int(gy), int(gx)]) if inside else far)
+                if vals and sum(vals) / len(vals) > best[0]:
+                    best = (sum(vals) / len(vals), float(cx + dx), float(cy + dy), float(rot))
+        out.append(best)
+    return out

@@ -16,7 +16,7 @@ from naive_recorded import flaser_line, odom_line
 
 from histloc_cli.cli.main import cli
 from histloc_cli.log import topics as T
-from histloc_cli.log.reader import LogReader
+from histloc_cli.log.reader import LogReader, load_localization
 from histloc_cli.recorded import sonar_from_laser as sfl
 from histloc_cli.recorded.importer import import_carmen
 from histloc_cli.recorded.replay import window_bounds
@@ -171,6 +171,19 @@ def test_intel_slice_imports_and_localizes(intel_slice: tuple[Path, Path], tmp_p
     with LogReader(loc) as r:
         n_est = r.message_count(T.LOCALIZATION_POSE)
     assert n_est > 0
+    # on the real laser data, without a compass and in the log's own odometry frame, the localizer finds
+    # the robot (it drives only 1.5 m in this slice, turning on the spot) and holds it to a few centimetres
+    # (the 2-D fit, docs/localizer.md "Real logs"); never level OK while more than 1 m off
+    est = load_localization(loc)
+    t = est.pose_t_ns
+    inside = (t >= log.gt_t_ns[0]) & (t <= log.gt_t_ns[-1])
+    tx = np.interp(t[inside], log.gt_t_ns, log.gt_pose[:, 0])
+    ty = np.interp(t[inside], log.gt_t_ns, log.gt_pose[:, 1])
+    err = np.hypot(est.pose[inside, 0] - tx, est.pose[inside, 1] - ty)
+    tracking = np.array([m == "tracking" for m in est.diag_mode])[inside]
+    assert tracking[-20:].all() and tracking.mean() > 0.2
+    assert float(np.sqrt(np.mean(err[tracking] ** 2))) < 0.15
+    assert not np.any((est.diag_level[inside] == 0) & (err > 1.0))
 
 
 def test_missing_file_and_bad_truth(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]

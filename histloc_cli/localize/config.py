@@ -367,6 +367,68 @@ class StructureConfig(_Model):
     evidence_z_hit: OpenProb = 0.9
 
 
+class FitMode(StrEnum):
+    """When the end points are fitted to the map around each hypothesis (:mod:`scan_fit`)."""
+
+    auto = "auto"  # for laser logs (a sonar's end point is the nearest echo in a wide cone: measured below)
+    on = "on"
+    off = "off"  # the paper's method: eq. 1-2 alone
+
+
+class FitConfig(_Model):
+    """The 2-D fit of the window's end points to the map around each hypothesis: evidence for the
+    hypothesis, a position measurement, and while tracking a heading measurement (a departure from the paper;
+    docs/localizer.md "Real logs" has the measurements behind the defaults)."""
+
+    mode: FitMode = FitMode.auto
+    beams: Annotated[int, Field(ge=1, le=2000)] = 120  # end points per update, evenly thinned
+    # likelihood field: z_hit exp(-d^2 / 2 sigma^2) + z_rand / z_max, d capped at max_dist_m
+    sigma_m: PosFloat = 0.1
+    max_dist_m: PosFloat = 1.0
+    z_hit: OpenProb = 0.9
+    # the mean log-likelihood counts weight times in a hypothesis's log-likelihood per update (consecutive
+    # windows overlap: the end points are not independent)
+    weight: NonNegFloat = 10.0
+    # the fitted position is a Kalman update of the IMM with this std per axis [m]
+    sigma_xy_m: Sigma = 0.05
+    # while tracking, the fitted rotation is Theta_M of eq. 8 with this K (1: the heading is not corrected)
+    k_heading: Annotated[float, Field(gt=0, le=1)] = 0.7
+    # while tracking: a fit whose geometric-mean likelihood per end point falls below feasible_ratio x its
+    # running mean fail_updates times in a row loses the track (as gating.* for the histogram match)
+    feasible_ratio: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    # the fit's monitor holds (neither fails nor counts) while odometry turns faster than this [deg/s]
+    max_turn_deg_s: PosFloat | None = None
+    # only readings younger than this [s] at the update are fitted (None: the whole local-grid window)
+    max_age_s: PosFloat | None = None
+    fail_updates: Annotated[int, Field(ge=1, le=1000)] = 8
+    # each radian turned counts this many metres towards hypotheses.unique_min_travel_m (a laser turning on
+    # the spot sees new walls as it would driving)
+    turn_travel_m_per_rad: NonNegFloat = 2.0
+    # after a lost track (no compass) the new heading hypotheses start this many nats below the lost one's
+    respawn_penalty_nats: NonNegFloat = 0.0
+    # level WARN while the tracked pose's fit (geometric-mean likelihood per end point) is below this. On
+    # the Intel and Freiburg 079 windows (300 s, 10 starts each) the tracked estimates more than 1 m off
+    # scored below 0.3 in 99 % / 64 % of updates, those within 0.5 m in 2.0 % / 0.5 % (docs/localizer.md)
+    unsure_score: Prob = 0.3
+    # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
+    top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
+    # search box around a hypothesis while searching globally, and the finer one while tracking
+    search_half_m: NonNegFloat = 0.2
+    search_step_m: PosFloat = 0.1
+    search_half_deg: NonNegFloat = 3.0
+    search_step_deg: PosFloat = 1.5
+    track_half_m: NonNegFloat = 0.15
+    track_step_m: PosFloat = 0.05
+    track_half_deg: NonNegFloat = 6.0
+    track_step_deg: PosFloat = 1.0
+    # a tracked fit below feasible_ratio x its running mean is searched again in this wider box (every pose);
+    # wide_half_m 0: no second search
+    wide_half_m: NonNegFloat = 0.5
+    wide_step_m: PosFloat = 0.1
+    wide_half_deg: NonNegFloat = 6.0
+    wide_step_deg: PosFloat = 2.0
+
+
 class OutputConfig(_Model):
     belief_period_s: PeriodS = 1.0
     unsure_sigma_m: PosFloat = 0.5  # level WARN while the position std (largest axis) exceeds this
@@ -393,6 +455,7 @@ class LocalizerConfig(_Model):
     gating: GatingConfig = Field(default_factory=GatingConfig)
     orientation: OrientationConfig = Field(default_factory=OrientationConfig)
     structure: StructureConfig = Field(default_factory=StructureConfig)
+    fit: FitConfig = Field(default_factory=FitConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
     seed: Annotated[int, Field(ge=0)] = 0  # the only randomness: tie-free draws of new hypotheses
 

@@ -30,6 +30,7 @@ import numpy as np
 from histloc_cli.errors import LogFormatError, MapError
 from histloc_cli.localize import imm, structure
 from histloc_cli.localize.config import (
+    FitMode,
     HeadingSource,
     LocalizerConfig,
     OrientationMethod,
@@ -44,6 +45,7 @@ from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
 from histloc_cli.localize.mcl.sensor import COMBINE_PRODUCT, build_likelihood_field, likelihood_field_loglik
 from histloc_cli.localize.ovt import OvtTables, orientation_update, ovt_polar_histogram, wrap_angle
+from histloc_cli.localize.scan_fit import FitBeams, ScanFit
 from histloc_cli.localize.step_kernels import (
     TRACK_OK,
     belief_add_hypotheses,
@@ -70,6 +72,9 @@ MODE_NO_DATA = "no_data"
 #: :func:`step_kernels.search_step` while searching globally); the tests and the benchmark switch it off to
 #: check that the general path gives the same bytes and to measure the difference.
 FUSED_STEPS = True
+
+#: fewer end points than this in a window: no 2-D fit in that update (:mod:`scan_fit`)
+MIN_FIT_BEAMS = 10
 
 
 def localize(
@@ -179,6 +184,8 @@ class _Localizer:
         # ids, once per replay instead of once per belief image
         self.lattice_flat = np.flatnonzero(hmap.lattice_index.reshape(-1) >= 0)
         self.lattice_nodes = hmap.lattice_index.reshape(-1)[self.lattice_flat]
+        # the 2-D fit of the end points (fit.mode; set by the replay, shared by the heading hypotheses)
+        self.fitter: ScanFit | None = None
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -232,6 +239,19 @@ class _Localizer:
         self.challenged = False  # the smoothed challenger margin is below challenge_unsure_nats: level WARN
         self.challenge_fails = 0
         self.n_challenge_exits = 0
+        # this update's end points for the 2-D fit (None: no fit), and the tracked hypothesis's fitted
+        # rotation [rad] (Theta_M - theta_hat for eq. 8; None: none this update)
+        self.beams: FitBeams | None = None
+        self.fit_rotation: float | None = None
+        self.fit_turning = False
+        self.fit_score: float | None = None  # the tracked fit's geometric-mean likelihood this update
+        # while tracking with the fit: the geometric-mean likelihood per end point at the fitted pose
+        # against its running mean (fit.feasible_ratio); a histogram gate that fails while the fit holds is
+        # a false alarm, a fit that fails fit.fail_updates times in a row is a lost track
+        fc = cfg.fit
+        self.fit_monitor = FeasibilityMonitor(ratio=fc.feasible_ratio,
+                                              length=cfg.gating.feasible_mean_updates,
+                                              fail_updates=fc.fail_updates)  # fmt: skip
 
     # -------------------------------------------------------------------------------- matching
 
@@ -390,6 +410,55 @@ class _Localizer:
         )
         return xy, self.kappa * np.log(score)
 
+    def fitting(self) -> bool:
+        """Whether this update fits the end points to the map (:mod:`scan_fit`)."""
+        return self.fitter is not None and self.beams is not None and self.beams.ex.size >= MIN_FIT_BEAMS
+
+    def fit_update(self, log_l: np.ndarray | None) -> np.ndarray | None:
+        """The 2-D fit around every hypothesis (``fit.*``): the fitted position is a Kalman update of its IMM,
+        ``fit.weight`` x the mean log-likelihood of the end points there is added to ``log_l`` (its
+        evidence this update), and while tracking the fitted rotation is kept for eq. 8."""
+        self.fit_rotation = self.fit_score = None
+        if not self.fitting() or not len(self.hyps):
+            return log_l
+        assert self.fitter is not None and self.beams is not None
+        fc, st = self.cfg.fit, self.hyps.state
+        xy, _ = st.combined()
+        tracking = self.mode == MODE_TRACKING
+        r = self.fitter.fit(self.beams, xy, tracking=tracking)
+        h = xy.shape[0]
+        sigma = fc.sigma_xy_m
+        if tracking and h == 1:
+            mon = self.fit_monitor
+            score = math.exp(float(r.mean_loglik[0]))
+            ok = mon.feasible(score)
+            if not ok and fc.wide_half_m > 0:
+                # soft gating of the fit: the pose again in the wide box (odometry that slipped, or that
+                # reported driving forwards while the robot backed off, is more than the tracking box away)
+                wide = self.fitter.fit_wide(self.beams, xy)
+                w_score = math.exp(float(wide.mean_loglik[0]))
+                if mon.feasible(w_score):
+                    r, score, ok = wide, w_score, True
+                    sigma = 2.0 * fc.sigma_xy_m
+            self.fit_rotation, self.fit_score = float(r.rotation[0]), score
+            if not self.fit_turning:
+                mon.record(score, ok)
+        R = np.repeat((np.eye(2) * sigma**2)[None], h, axis=0)
+        self.hyps.state = imm.update(st, st.mu, r.xy, R, np.ones(h, dtype=bool))
+        return None if log_l is None else log_l + fc.weight * r.mean_loglik
+
+    def global_candidates(self, hx: np.ndarray, hy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The global step (:meth:`global_step`); with the 2-D fit, only its ``fit.top_nodes`` best nodes,
+        each at its fitted position with the fit's evidence added (the belief image keeps eq. 1-2's)."""
+        node_xy, node_log_l = self.global_step(hx, hy)
+        self.last_node_log_l = node_log_l
+        if not self.fitting():
+            return node_xy, node_log_l
+        assert self.fitter is not None and self.beams is not None
+        top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
+        r = self.fitter.fit(self.beams, node_xy[top])
+        return r.xy, node_log_l[top] + self.cfg.fit.weight * r.mean_loglik
+
     # ------------------------------------------------------------------------------ one update
 
     def position_update(
@@ -406,6 +475,12 @@ class _Localizer:
             and self.cfg.match.tracking_reference == TrackingReference.node
         ):
             if self._tracking_step(hx, hy, u, dist_m):
+                self.fit_update(None)
+                if self.fit_monitor.fails >= self.fit_monitor.fail_updates:
+                    # the misses start again (the running mean stays: a false alarm keeps its history)
+                    self.fit_monitor.fails = 0
+                    if not self.false_alarm(hx, hy, fit_failed=True):
+                        self.enter_global()
                 return
             return self._track_failed(hx, hy, u, dist_m, have_data)
         search_fused = (
@@ -465,6 +540,10 @@ class _Localizer:
                     log_l[i] = self.kappa * math.log(max(m.score_at_prediction, 1e-12))
             hyps.state = imm.update(pred, c, z, R, valid)
         if len(hyps) and have_data:
+            fitted = self.fit_update(log_l)
+            assert fitted is not None
+            log_l = fitted
+        if len(hyps) and have_data:
             if self.mode == MODE_GLOBAL and self.fresh_search:
                 # after a failure the incumbents are candidates like the new ones: same prior, own likelihood
                 hyps.log_p = log_l - math.log(self._prior_nodes())
@@ -478,8 +557,7 @@ class _Localizer:
         if not have_data or self.mode != MODE_GLOBAL:
             return
         # global step: the initialization prior, drawn where the nodes match best
-        node_xy, node_log_l = self.global_step(hx, hy)
-        self.last_node_log_l = node_log_l
+        node_xy, node_log_l = self.global_candidates(hx, hy)
         hc = cfg.hypotheses
         self.challenger_xy, self.challenger_margin = None, None
         if len(hyps):
@@ -531,13 +609,16 @@ class _Localizer:
         m = self.match_in_window(hx, hy, xp[0], P[0] + self.R)
         if m is None:
             return None
-        node_xy, node_log_l = self.global_step(hx, hy)
-        self.last_node_log_l = node_log_l
+        own = self.kappa * math.log(max(m.score, 1e-12))
+        if self.fitting():
+            assert self.fitter is not None and self.beams is not None
+            own += self.cfg.fit.weight * float(self.fitter.fit(self.beams, xp[:1]).mean_loglik[0])
+        node_xy, node_log_l = self.global_candidates(hx, hy)
         j = best_far_node(node_xy, node_log_l, float(xp[0, 0]), float(xp[0, 1]),
                           self.cfg.hypotheses.challenger_distance_m)  # fmt: skip
         if j < 0:
             return None
-        return self.kappa * math.log(max(m.score, 1e-12)) - float(node_log_l[j])
+        return own - float(node_log_l[j])
 
     def _track_failed(
         self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float, have_data: bool
@@ -552,14 +633,22 @@ class _Localizer:
             self.enter_global()
         return self.position_update(hx, hy, u, dist_m, have_data)
 
-    def false_alarm(self, hx: np.ndarray, hy: np.ndarray) -> bool:
+    def false_alarm(self, hx: np.ndarray, hy: np.ndarray, *, fit_failed: bool = False) -> bool:
         """After fail_updates missed gates: True when the tracked position still matches at least as well as
         the best place of a fresh global step away from it (``gating.exit_challenger_margin_nats``), i.e.
-        nothing says the robot is elsewhere (clutter, people, a stretch the map does not have)."""
+        nothing says the robot is elsewhere (clutter, people, a stretch the map does not have). With the 2-D
+        fit, missed histogram gates while the fit holds (its monitor has not failed) are a false alarm."""
         margin = self.cfg.gating.exit_challenger_margin_nats
         if margin is None or len(self.hyps) != 1:
             return False
+        if self.fitting() and not fit_failed and self.fit_monitor.count >= 3:
+            return True
         found = self._track_margin(hx, hy)
+        if found is not None and self.fitting() and self.challenge_ema is not None:
+            # with the fit the margin of one update is noisy next to the challenger's smoothed history
+            # (gating.challenge_alpha): the track is left on the smoothed margin
+            a = self.cfg.gating.challenge_alpha
+            found = (1 - a) * self.challenge_ema + a * found
         return found is not None and found >= margin
 
     def _prior_nodes(self) -> int:
@@ -572,6 +661,7 @@ class _Localizer:
         have been a false alarm); after a real kidnap its likelihood falls far below the new candidates'."""
         self.mode = MODE_GLOBAL
         self.challenge_ema, self.challenged, self.challenge_fails = None, False, 0
+        self.fit_monitor.reset()
         self.heading_lost = True  # a kidnap moves the heading too: the compass re-initializes it
         self.unique_count = 0
         self.travel_since_global_m = 0.0
@@ -604,6 +694,7 @@ class _Localizer:
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
+            self.fit_monitor.reset()
             return True
         return False
 
@@ -759,6 +850,19 @@ class _Replay:
         self.prev_odo = self.odom.at(np.array([t_start]))[0]
         first = _Localizer(cfg, hmap)
         first.theta_hat = float(compass0) if compass0 is not None else float(self.prev_odo[2])
+        fc = cfg.fit
+        self.fit_on = fc.mode == FitMode.on or (fc.mode == FitMode.auto and laser)
+        if self.fit_on:
+            first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
+                                   z_rand=1.0 - fc.z_hit,
+                                   range_max_m=float(np.median(inputs.reading_range_max_m)), beams=fc.beams,
+                                   search_half_m=fc.search_half_m,
+                                   search_step_m=fc.search_step_m, search_half_deg=fc.search_half_deg,
+                                   search_step_deg=fc.search_step_deg, track_half_m=fc.track_half_m,
+                                   track_step_m=fc.track_step_m, track_half_deg=fc.track_half_deg,
+                                   track_step_deg=fc.track_step_deg, wide_half_m=fc.wide_half_m,
+                                   wide_step_m=fc.wide_step_m, wide_half_deg=fc.wide_half_deg,
+                                   wide_step_deg=fc.wide_step_deg)  # fmt: skip
         self.branches = [first]
         # heading hypotheses are (re)made at the next structural reading: at the start, and after the tracked
         # hypothesis was lost (without a compass a kidnap leaves the heading open too)
@@ -849,7 +953,11 @@ class _Replay:
         motion = _Motion(dp, dth, float(math.hypot(dp[0], dp[1])))
         self.prev_odo = odo
         have_data = bool(self.have_data_upd[k])
-        offsets = self.structural_offsets(k) if self.structure is not None and have_data else None
+        # with the 2-D fit a tracked heading is measured by the fit itself (eq. 8 with the fitted rotation):
+        # the structural reading is needed only while searching (and to make heading hypotheses)
+        fit_tracks = self.fit_on and all(b.mode == MODE_TRACKING for b in self.branches)
+        offsets = (self.structural_offsets(k) if self.structure is not None and have_data and not fit_tracks
+                   else None)  # fmt: skip
         if offsets and self.spawn_pending:
             self.spawn_heading_hypotheses(k, offsets)
         seen: list[_Observation] = []
@@ -889,6 +997,10 @@ class _Replay:
         var = math.radians(self.cfg.structure.gate_deg) ** 2
         keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
         w0 = max((b.log_w for b in keep), default=0.0)
+        if keep and self.fit_on:
+            # the lost track's heading keeps a head start (fit.respawn_penalty_nats): with the fit a lost
+            # track is more often a stretch the map does not explain than a kidnap
+            w0 -= self.cfg.fit.respawn_penalty_nats
         new = list(keep)
         for theta in candidates:
             if any(abs(_wrap(theta - b.theta_hat)) < math.radians(20.0) for b in new):
@@ -963,6 +1075,9 @@ class _Replay:
         theta_bar = loc.theta_hat + motion.dth  # eq. 7
         loc.theta_var += (oc.sigma_per_rad * abs(motion.dth)) ** 2 + (oc.sigma_per_m * motion.dist) ** 2
         loc.travel_since_global_m += motion.dist
+        if self.fit_on:
+            # with the fit, turning on the spot shows new walls as driving does (fit.turn_travel_m_per_rad)
+            loc.travel_since_global_m += self.cfg.fit.turn_travel_m_per_rad * abs(motion.dth)
 
         compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
         reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
@@ -1011,6 +1126,19 @@ class _Replay:
                         np.empty(0))  # fmt: skip
         theta_hat = self.compass_reinit(loc, compass, theta_hat, motion.dist)
         loc.theta_hat = _wrap(theta_hat)
+        loc.beams = None
+        if have_data and loc.fitter is not None and placed is not None:
+            use = self.echo[lo_k:hi_k]
+            fc = self.cfg.fit
+            if fc.max_age_s is not None:
+                use = use & (self.inputs.reading_t_ns[lo_k:hi_k] >= self.upd_t[k] - int(fc.max_age_s * 1e9))
+            loc.beams = loc.fitter.beams(placed, self.inputs.reading_range_m[lo_k:hi_k],
+                                         self.range_max[lo_k:hi_k], use,
+                                         rotate_rad=_wrap(loc.theta_hat - theta_used))  # fmt: skip
+            # turning fast, readings taken a moment apart disagree (and any sensor-odometry time offset
+            # turns them): the fit's monitor holds its count
+            max_turn = None if fc.max_turn_deg_s is None else math.radians(fc.max_turn_deg_s)
+            loc.fit_turning = max_turn is not None and abs(motion.dth) > max_turn * self.cfg.update_period_s
 
         # ---- position (§2, §4)
         n = lg.size_cells
@@ -1022,6 +1150,11 @@ class _Replay:
             hx = hy = np.zeros((n, 3), dtype=np.int32)
         was = loc.mode
         loc.position_update(hx, hy, u, motion.dist, have_data)
+        if was == MODE_TRACKING and loc.mode == MODE_TRACKING and loc.fit_rotation is not None:
+            # the fitted rotation is Theta_M of eq. 8 (Theta_M = theta_hat + rotation)
+            kf = self.cfg.fit.k_heading
+            loc.theta_hat = _wrap(loc.theta_hat + (1.0 - kf) * loc.fit_rotation)
+            loc.theta_var = kf**2 * loc.theta_var + (1 - kf) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
         if placed is not None and len(self.branches) > 1:
             loc.last_log_mass = self.heading_evidence(loc, k, placed)
         if have_data and was == MODE_TRACKING and loc.mode == MODE_TRACKING:
@@ -1227,6 +1360,8 @@ class _Replay:
         self.diag_n[k] = self.n_total - int(self.hyp_offsets[k])
         sigma_max = math.sqrt(_largest_eigenvalue_2x2(pose_cov[k, :2, :2]))
         unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m or loc.challenged
+        # with the fit: unsure while the end points fit the map poorly at the estimate (fit.unsure_score)
+        unsure = unsure or (loc.fit_score is not None and loc.fit_score < cfg.fit.unsure_score)
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
         if t >= self.next_belief:
