@@ -370,8 +370,12 @@ class StructureConfig(_Model):
 class FitMode(StrEnum):
     """When the end points are fitted to the map around each hypothesis (:mod:`scan_fit`)."""
 
-    auto = "auto"  # for laser logs (a sonar's end point is the nearest echo in a wide cone: measured below)
+    # on for laser logs; monitor for sonar logs without a compass; off for sonar logs with one (a sonar's end
+    # point is the nearest echo of a wide cone: as evidence and measurement the fit made the simulated sonar
+    # scenarios with a compass worse, docs/localizer.md)
+    auto = "auto"
     on = "on"
+    monitor = "monitor"  # only the level: WARN while the tracked estimate fits below monitor_unsure_score
     off = "off"  # the paper's method: eq. 1-2 alone
 
 
@@ -396,20 +400,16 @@ class FitConfig(_Model):
     # while tracking: a fit whose geometric-mean likelihood per end point falls below feasible_ratio x its
     # running mean fail_updates times in a row loses the track (as gating.* for the histogram match)
     feasible_ratio: Annotated[float, Field(gt=0, lt=1)] = 0.5
-    # the fit's monitor holds (neither fails nor counts) while odometry turns faster than this [deg/s]
-    max_turn_deg_s: PosFloat | None = None
-    # only readings younger than this [s] at the update are fitted (None: the whole local-grid window)
-    max_age_s: PosFloat | None = None
     fail_updates: Annotated[int, Field(ge=1, le=1000)] = 8
     # each radian turned counts this many metres towards hypotheses.unique_min_travel_m (a laser turning on
     # the spot sees new walls as it would driving)
     turn_travel_m_per_rad: NonNegFloat = 2.0
-    # after a lost track (no compass) the new heading hypotheses start this many nats below the lost one's
-    respawn_penalty_nats: NonNegFloat = 0.0
     # level WARN while the tracked pose's fit (geometric-mean likelihood per end point) is below this. On
     # the Intel and Freiburg 079 windows (300 s, 10 starts each) the tracked estimates more than 1 m off
     # scored below 0.3 in 99 % / 64 % of updates, those within 0.5 m in 2.0 % / 0.5 % (docs/localizer.md)
     unsure_score: Prob = 0.3
+    # the same in fit.mode monitor (sonar): a sonar's end points fit less well even at the true pose
+    monitor_unsure_score: Prob = 0.2
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
     # search box around a hypothesis while searching globally, and the finer one while tracking

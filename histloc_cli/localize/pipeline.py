@@ -186,6 +186,7 @@ class _Localizer:
         self.lattice_nodes = hmap.lattice_index.reshape(-1)[self.lattice_flat]
         # the 2-D fit of the end points (fit.mode; set by the replay, shared by the heading hypotheses)
         self.fitter: ScanFit | None = None
+        self.fit_monitor_only = False
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -243,7 +244,6 @@ class _Localizer:
         # rotation [rad] (Theta_M - theta_hat for eq. 8; None: none this update)
         self.beams: FitBeams | None = None
         self.fit_rotation: float | None = None
-        self.fit_turning = False
         self.fit_score: float | None = None  # the tracked fit's geometric-mean likelihood this update
         # while tracking with the fit: the geometric-mean likelihood per end point at the fitted pose
         # against its running mean (fit.feasible_ratio); a histogram gate that fails while the fit holds is
@@ -411,13 +411,30 @@ class _Localizer:
         return xy, self.kappa * np.log(score)
 
     def fitting(self) -> bool:
-        """Whether this update fits the end points to the map (:mod:`scan_fit`)."""
-        return self.fitter is not None and self.beams is not None and self.beams.ex.size >= MIN_FIT_BEAMS
+        """Whether this update fits the end points to the map (:mod:`scan_fit`) as evidence and measurement
+        (not in ``fit.mode: monitor``, where the fit only judges the tracked estimate's level)."""
+        return (self.fitter is not None and not self.fit_monitor_only and self.beams is not None
+                and self.beams.ex.size >= MIN_FIT_BEAMS)  # fmt: skip
+
+    def monitor_fit(self) -> None:
+        """``fit.mode: monitor``: the tracked estimate's fit score, for its level only (nothing else
+        changes)."""
+        self.fit_rotation = self.fit_score = None
+        if self.fitter is None or self.beams is None or self.beams.ex.size < MIN_FIT_BEAMS:
+            return
+        if self.mode != MODE_TRACKING or len(self.hyps) != 1:
+            return
+        xy, _ = self.hyps.state.combined()
+        r = self.fitter.fit(self.beams, xy, tracking=True)
+        self.fit_score = math.exp(float(r.mean_loglik[0]))
 
     def fit_update(self, log_l: np.ndarray | None) -> np.ndarray | None:
         """The 2-D fit around every hypothesis (``fit.*``): the fitted position is a Kalman update of its IMM,
         ``fit.weight`` x the mean log-likelihood of the end points there is added to ``log_l`` (its
         evidence this update), and while tracking the fitted rotation is kept for eq. 8."""
+        if self.fit_monitor_only:
+            self.monitor_fit()
+            return log_l
         self.fit_rotation = self.fit_score = None
         if not self.fitting() or not len(self.hyps):
             return log_l
@@ -441,8 +458,7 @@ class _Localizer:
                     r, score, ok = wide, w_score, True
                     sigma = 2.0 * fc.sigma_xy_m
             self.fit_rotation, self.fit_score = float(r.rotation[0]), score
-            if not self.fit_turning:
-                mon.record(score, ok)
+            mon.record(score, ok)
         R = np.repeat((np.eye(2) * sigma**2)[None], h, axis=0)
         self.hyps.state = imm.update(st, st.mu, r.xy, R, np.ones(h, dtype=bool))
         return None if log_l is None else log_l + fc.weight * r.mean_loglik
@@ -851,8 +867,11 @@ class _Replay:
         first = _Localizer(cfg, hmap)
         first.theta_hat = float(compass0) if compass0 is not None else float(self.prev_odo[2])
         fc = cfg.fit
+        has_compass = inputs.compass_t_ns.size > 0
         self.fit_on = fc.mode == FitMode.on or (fc.mode == FitMode.auto and laser)
-        if self.fit_on:
+        monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser and not has_compass)
+        first.fit_monitor_only = monitor and not self.fit_on
+        if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
                                    range_max_m=float(np.median(inputs.reading_range_max_m)), beams=fc.beams,
@@ -997,10 +1016,6 @@ class _Replay:
         var = math.radians(self.cfg.structure.gate_deg) ** 2
         keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
         w0 = max((b.log_w for b in keep), default=0.0)
-        if keep and self.fit_on:
-            # the lost track's heading keeps a head start (fit.respawn_penalty_nats): with the fit a lost
-            # track is more often a stretch the map does not explain than a kidnap
-            w0 -= self.cfg.fit.respawn_penalty_nats
         new = list(keep)
         for theta in candidates:
             if any(abs(_wrap(theta - b.theta_hat)) < math.radians(20.0) for b in new):
@@ -1128,17 +1143,9 @@ class _Replay:
         loc.theta_hat = _wrap(theta_hat)
         loc.beams = None
         if have_data and loc.fitter is not None and placed is not None:
-            use = self.echo[lo_k:hi_k]
-            fc = self.cfg.fit
-            if fc.max_age_s is not None:
-                use = use & (self.inputs.reading_t_ns[lo_k:hi_k] >= self.upd_t[k] - int(fc.max_age_s * 1e9))
             loc.beams = loc.fitter.beams(placed, self.inputs.reading_range_m[lo_k:hi_k],
-                                         self.range_max[lo_k:hi_k], use,
+                                         self.range_max[lo_k:hi_k], self.echo[lo_k:hi_k],
                                          rotate_rad=_wrap(loc.theta_hat - theta_used))  # fmt: skip
-            # turning fast, readings taken a moment apart disagree (and any sensor-odometry time offset
-            # turns them): the fit's monitor holds its count
-            max_turn = None if fc.max_turn_deg_s is None else math.radians(fc.max_turn_deg_s)
-            loc.fit_turning = max_turn is not None and abs(motion.dth) > max_turn * self.cfg.update_period_s
 
         # ---- position (§2, §4)
         n = lg.size_cells
@@ -1361,7 +1368,8 @@ class _Replay:
         sigma_max = math.sqrt(_largest_eigenvalue_2x2(pose_cov[k, :2, :2]))
         unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m or loc.challenged
         # with the fit: unsure while the end points fit the map poorly at the estimate (fit.unsure_score)
-        unsure = unsure or (loc.fit_score is not None and loc.fit_score < cfg.fit.unsure_score)
+        bound = cfg.fit.monitor_unsure_score if loc.fit_monitor_only else cfg.fit.unsure_score
+        unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
         if t >= self.next_belief:
