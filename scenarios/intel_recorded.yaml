@@ -15,7 +15,12 @@ recorded:
   carmen: ../data/datasets/intel/intel.clf.bz2
   truth: ../data/datasets/intel/intel-corrected.log.gz
   start_offsets_s: [0, 230, 460, 690, 920, 1150, 1380, 1610, 1840, 2070]   # seed s starts at offsets[s % 10]
-# The replay runs and is scored (the issue's targets and where each method stands: README, "Real
-# recorded logs"); run both methods with --method histloc,mcl.
+# The issue's laser targets and where both methods stand: README, "Real recorded logs"; run both with
+# --method histloc,mcl. The bounds guard what histloc reaches over the ten windows (this machine,
+# 2026-12-16: held lock after 0.25 m median (19.1 m max), RMSE after it 0.048 m median, at most 3.8 s
+# confidently wrong per window), with margin, so that a change that makes it worse fails.
 expect:
+  histloc.held_lock_distance_m.median: {max: 5.0}
+  histloc.position_rmse_after_lock_m.median: {max: 0.15}
+  histloc.confidently_wrong_s.max: {max: 5.0}
   odometry.position_rmse_m: {min: 0}

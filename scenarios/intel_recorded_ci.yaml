@@ -15,8 +15,11 @@ recorded:
   carmen: ../data/datasets/intel/intel.clf.bz2
   truth: ../data/datasets/intel/intel-corrected.log.gz
   start_offsets_s: [300, 1500]
-# The localizer is being reworked for real data; until then this case only checks that a recorded replay
-# runs end to end and is evaluated (finite errors over the whole window).
+# The laser targets of the real-data work, per window: a held lock (error < 0.5 m, then < 1 m for 10 m of
+# travel) early, centimetre tracking after it, and never level OK while more than 1 m off (measured on this
+# machine: held lock after 0.14 / 0.02 m, RMSE after it 0.049 / 0.051 m, 0 s confidently wrong).
 expect:
-  histloc.position_rmse_m: {min: 0}
+  histloc.held_lock_distance_m: {max: 10.0}
+  histloc.position_rmse_after_lock_m: {max: 0.15}
+  histloc.confidently_wrong_s: {max: 2.0}
   odometry.position_rmse_m: {min: 0}

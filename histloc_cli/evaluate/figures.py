@@ -826,7 +826,7 @@ def figure_belief(
         if k % n_cols:
             ax.set_ylabel("")
             ax.tick_params(labelleft=False)
-        if k == 0:
+        if k == 0 and ax.get_legend_handles_labels()[0]:  # no true position at this time: no legend
             ax.legend(loc="lower left", fontsize=7)
     if scatter is not None:
         panel_axes = list(fig.axes)

@@ -245,6 +245,9 @@ class _Localizer:
         self.beams: FitBeams | None = None
         self.fit_rotation: float | None = None
         self.fit_score: float | None = None  # the tracked fit's geometric-mean likelihood this update
+        # the last global step's fitted candidates: mean log-likelihood per end point (as its positions)
+        self.candidate_fit = np.zeros(0)
+        self.far_fit_score: float | None = None  # the challenger's geometric-mean likelihood (last margin)
         # while tracking with the fit: the geometric-mean likelihood per end point at the fitted pose
         # against its running mean (fit.feasible_ratio); a histogram gate that fails while the fit holds is
         # a false alarm, a fit that fails fit.fail_updates times in a row is a lost track
@@ -473,6 +476,7 @@ class _Localizer:
         assert self.fitter is not None and self.beams is not None
         top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
         r = self.fitter.fit(self.beams, node_xy[top])
+        self.candidate_fit = r.mean_loglik
         return r.xy, node_log_l[top] + self.cfg.fit.weight * r.mean_loglik
 
     # ------------------------------------------------------------------------------ one update
@@ -634,6 +638,8 @@ class _Localizer:
                           self.cfg.hypotheses.challenger_distance_m)  # fmt: skip
         if j < 0:
             return None
+        if self.fitting():
+            self.far_fit_score = math.exp(float(self.candidate_fit[j]))
         return own - float(node_log_l[j])
 
     def _track_failed(
@@ -659,7 +665,13 @@ class _Localizer:
             return False
         if self.fitting() and not fit_failed and self.fit_monitor.count >= 3:
             return True
+        self.far_fit_score = None
         found = self._track_margin(hx, hy)
+        far_poor = self.far_fit_score is not None and self.far_fit_score < self.cfg.fit.unsure_score
+        if found is not None and far_poor:
+            # no far place explains the end points either (a stretch the map does not have): nothing says the
+            # robot is elsewhere
+            return True
         if found is not None and self.fitting() and self.challenge_ema is not None:
             # with the fit the margin of one update is noisy next to the challenger's smoothed history
             # (gating.challenge_alpha): the track is left on the smoothed margin
