@@ -88,3 +88,33 @@ def test_fit_recovers_a_pose_in_a_real_map() -> None:
     assert math.degrees(r.rotation[0]) == pytest.approx(4.0, abs=1.0)
     # the true place fits far better than one 9 m away
     assert r.mean_loglik[0] > r.mean_loglik[1] + 0.5
+
+
+@pytest.fixture(scope="module")
+def fr079_sim():  # type: ignore[no-untyped-def]
+    """The simulated tour of the Freiburg 079 building (sonar and compass), seed 1."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    return simulate(load_scenario(REPO / "scenarios" / "fr079_sim.yaml"))
+
+
+def test_monitor_turns_sonar_false_alarms_away(fr079_sim, tmp_path_factory, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """On a building the defaults were not tuned on, the sonar's histogram gates fail on entering offices;
+    without the fit's judgement (fit.mode off) the localizer leaves a correct track and a far office wins,
+    at level OK; in the default monitor mode the track is kept (the end points still fit the map there)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.localize import LocalizerConfig, localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import inputs_from_simulation
+
+    monkeypatch.setenv("HISTLOC_CACHE", str(tmp_path_factory.mktemp("cache")))
+    inp = inputs_from_simulation(fr079_sim)
+    out = {}
+    for name, cfg in (("monitor", LocalizerConfig()), ("off", parse_localizer_config("fit: {mode: 'off'}"))):
+        out[name] = evaluate_run(fr079_sim, {"histloc": localize_inputs(inp, config=cfg, record_timing=False)})
+    mon, off = out["monitor"]["methods"]["histloc"], out["off"]["methods"]["histloc"]
+    assert mon["converged"] and mon["convergence_distance_m"] < 15.0
+    assert mon["confidently_wrong_s"] == 0.0
+    assert mon["position_rmse_converged_m"] < 0.15
+    assert off["convergence_distance_m"] is None or off["convergence_distance_m"] > 30.0
+    assert off["confidently_wrong_s"] > 5.0

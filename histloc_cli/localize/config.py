@@ -370,12 +370,14 @@ class StructureConfig(_Model):
 class FitMode(StrEnum):
     """When the end points are fitted to the map around each hypothesis (:mod:`scan_fit`)."""
 
-    # on for laser logs; monitor for sonar logs without a compass; off for sonar logs with one (a sonar's end
-    # point is the nearest echo of a wide cone: as evidence and measurement the fit made the simulated sonar
-    # scenarios with a compass worse, docs/localizer.md)
+    # on for laser logs, monitor for sonar logs (a sonar's end point is the nearest echo of a wide cone: as
+    # evidence and measurement the fit made the simulated sonar scenarios with a compass worse,
+    # docs/localizer.md)
     auto = "auto"
     on = "on"
-    monitor = "monitor"  # only the level: WARN while the tracked estimate fits below monitor_unsure_score
+    # the fit judges the tracked estimate only: level WARN while it fits below monitor_unsure_score, and
+    # missed histogram gates are a false alarm while it fits above it
+    monitor = "monitor"
     off = "off"  # the paper's method: eq. 1-2 alone
 
 

@@ -665,6 +665,12 @@ class _Localizer:
             return False
         if self.fitting() and not fit_failed and self.fit_monitor.count >= 3:
             return True
+        if self.fit_monitor_only and not fit_failed:
+            # fit.mode monitor: the tracked pose's fit to the map still good (fit.monitor_unsure_score) says
+            # the missed gates are a false alarm (a door, a room entered, people)
+            self.monitor_fit()
+            if self.fit_score is not None and self.fit_score >= self.cfg.fit.monitor_unsure_score:
+                return True
         self.far_fit_score = None
         found = self._track_margin(hx, hy)
         far_poor = self.far_fit_score is not None and self.far_fit_score < self.cfg.fit.unsure_score
@@ -879,9 +885,8 @@ class _Replay:
         first = _Localizer(cfg, hmap)
         first.theta_hat = float(compass0) if compass0 is not None else float(self.prev_odo[2])
         fc = cfg.fit
-        has_compass = inputs.compass_t_ns.size > 0
         self.fit_on = fc.mode == FitMode.on or (fc.mode == FitMode.auto and laser)
-        monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser and not has_compass)
+        monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser)
         first.fit_monitor_only = monitor and not self.fit_on
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
