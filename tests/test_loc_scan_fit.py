@@ -44,6 +44,26 @@ def test_fit_search_matches_twin(seed: int) -> None:
         assert (xy[h, 0], xy[h, 1], rot[h]) == pytest.approx((x, y, r), abs=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(30))
+def test_fit_alternating_matches_twin(seed: int) -> None:
+    rng = np.random.default_rng(1000 + seed)
+    rows, cols = int(rng.integers(1, 30)), int(rng.integers(1, 30))
+    log_field = (rng.integers(-8, 1, (rows, cols)) * 0.25).astype(np.float32)
+    res = float(rng.choice([0.05, 0.1]))
+    ox, oy = rng.uniform(-1, 1, 2)
+    k = int(rng.integers(1, 20))
+    ex, ey = rng.uniform(-2, 2, k), rng.uniform(-2, 2, k)
+    centres = np.column_stack([rng.uniform(ox, ox + cols * res, 3), rng.uniform(oy, oy + rows * res, 3)])
+    offsets = F.box_offsets(float(rng.uniform(0, 0.3)), float(rng.uniform(0.04, 0.2)))
+    rotations = F.box_rotations(float(rng.uniform(0, 6)), float(rng.uniform(0.5, 3)))
+    xy, rot, val = np.empty((3, 2)), np.empty(3), np.empty(3)
+    F.fit_alternating(ex, ey, centres, offsets, rotations, log_field, -3.5, ox, oy, res, xy, rot, val)
+    want = naive_loc.fit_alternating(ex, ey, centres, offsets, rotations, log_field, -3.5, ox, oy, res)
+    for h, (v, x, y, r) in enumerate(want):
+        assert val[h] == pytest.approx(v, abs=1e-9)
+        assert (xy[h, 0], xy[h, 1], rot[h]) == pytest.approx((x, y, r), abs=1e-12)
+
+
 def test_search_boxes() -> None:
     off = F.box_offsets(0.2, 0.1)
     assert off.shape == (25, 2) and tuple(off[0]) == (0.0, 0.0)

@@ -410,8 +410,13 @@ class FitConfig(_Model):
     # the Intel and Freiburg 079 windows (300 s, 10 starts each) the tracked estimates more than 1 m off
     # scored below 0.3 in 99 % / 64 % of updates, those within 0.5 m in 2.0 % / 0.5 % (docs/localizer.md)
     unsure_score: Prob = 0.3
-    # the same in fit.mode monitor (sonar): a sonar's end points fit less well even at the true pose
-    monitor_unsure_score: Prob = 0.2
+    # fit.mode monitor (sonar; its end points fit less well even at the true pose): level WARN below
+    # monitor_unsure_score; missed histogram gates are a false alarm while the fit is at least
+    # monitor_hold_score. Simulated (fr079_sim, paper_office, kidnapping, intel_lab, seeds 1-5, tracks never
+    # left): below 0.1 0.2 % of the tracked estimates within 0.5 m and 84 % of those more than 1 m off;
+    # below 0.2 32 % and 98 % (docs/localizer.md)
+    monitor_unsure_score: Prob = 0.15
+    monitor_hold_score: Prob = 0.2
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
     # search box around a hypothesis while searching globally, and the finer one while tracking

@@ -669,7 +669,7 @@ class _Localizer:
             # fit.mode monitor: the tracked pose's fit to the map still good (fit.monitor_unsure_score) says
             # the missed gates are a false alarm (a door, a room entered, people)
             self.monitor_fit()
-            if self.fit_score is not None and self.fit_score >= self.cfg.fit.monitor_unsure_score:
+            if self.fit_score is not None and self.fit_score >= self.cfg.fit.monitor_hold_score:
                 return True
         self.far_fit_score = None
         found = self._track_margin(hx, hy)
@@ -1421,6 +1421,8 @@ class _Replay:
             "heading_reinitializations": str(sum(b.n_heading_reinit for b in self.branches)),
             "false_alarms_overruled": str(sum(b.n_false_alarms for b in self.branches)),
             "challenger_exits": str(sum(b.n_challenge_exits for b in self.branches)),
+            # the 2-D fit as resolved from fit.mode for this log: on, monitor or off
+            "fit": "on" if self.fit_on else ("monitor" if self.branches[0].fit_monitor_only else "off"),
         }
         if self.structure is not None:
             meta["heading_source"] = "structure"

@@ -96,6 +96,52 @@ def fit_search(
         best_val[h] = top
 
 
+@njit
+def fit_alternating(
+    ex: np.ndarray,
+    ey: np.ndarray,
+    centres: np.ndarray,
+    offsets: np.ndarray,
+    rotations: np.ndarray,
+    log_field: np.ndarray,
+    far_value: float,
+    origin_x_m: float,
+    origin_y_m: float,
+    resolution_m: float,
+    best_xy: np.ndarray,
+    best_rot: np.ndarray,
+    best_val: np.ndarray,
+) -> None:
+    """:func:`fit_search` alternately, per centre: the rotations at the centre, the offsets at the best
+    rotation (the end points turned by it first), the rotations at that position, the offsets again; the
+    result is the last stage's position and value with the third stage's rotation (arguments as
+    :func:`fit_search`)."""
+    zero_off = np.zeros((1, 2))
+    zero_rot = np.zeros(1)
+    xy = np.empty((1, 2))
+    rot = np.empty(1)
+    val = np.empty(1)
+    for h in range(centres.shape[0]):
+        centre = centres[h : h + 1]
+        fit_search(ex, ey, centre, zero_off, rotations, log_field, far_value, origin_x_m, origin_y_m,
+                   resolution_m, xy, rot, val)  # fmt: skip
+        c, s = math.cos(rot[0]), math.sin(rot[0])
+        fit_search(c * ex - s * ey, s * ex + c * ey, centre, offsets, zero_rot, log_field, far_value,
+                   origin_x_m, origin_y_m, resolution_m, xy, rot, val)  # fmt: skip
+        at = xy.copy()
+        fit_search(ex, ey, at, zero_off, rotations, log_field, far_value, origin_x_m, origin_y_m,
+                   resolution_m, xy, rot, val)  # fmt: skip
+        r3 = rot[0]
+        at = xy.copy()
+        c, s = math.cos(r3), math.sin(r3)
+        fit_search(c * ex - s * ey, s * ex + c * ey, at, offsets, zero_rot, log_field, far_value,
+                   origin_x_m, origin_y_m, resolution_m, xy, rot, val)  # fmt: skip
+        best_xy[h, 0] = xy[0, 0]
+        best_xy[h, 1] = xy[0, 1]
+        best_rot[h] = r3
+        best_val[h] = val[0]
+
+
 def box_offsets(half_m: float, step_m: float) -> np.ndarray:
     """The translations of a square search box, (D, 2) [m], the centre first (it wins ties)."""
     n = int(math.floor(half_m / step_m + 1e-9))
@@ -217,20 +263,9 @@ class ScanFit:
             offsets, rotations = self.search
             return self._search(beams.ex, beams.ey, centres, offsets, rotations)
         offsets, rotations = self.track
-        zero_off, zero_rot = np.zeros((1, 2)), np.zeros(1)
-        r1 = self._search(beams.ex, beams.ey, centres, zero_off, rotations)
-        best_rot = np.array(r1.rotation)
-        xy = np.empty_like(r1.xy)
-        val = np.empty_like(r1.mean_loglik)
-        for h in range(centres.shape[0]):
-            c, s = math.cos(best_rot[h]), math.sin(best_rot[h])
-            ex = np.ascontiguousarray(c * beams.ex - s * beams.ey)
-            ey = np.ascontiguousarray(s * beams.ex + c * beams.ey)
-            r2 = self._search(ex, ey, centres[h : h + 1], offsets, zero_rot)
-            r3 = self._search(beams.ex, beams.ey, r2.xy, zero_off, rotations)
-            c, s = math.cos(r3.rotation[0]), math.sin(r3.rotation[0])
-            ex = np.ascontiguousarray(c * beams.ex - s * beams.ey)
-            ey = np.ascontiguousarray(s * beams.ex + c * beams.ey)
-            r4 = self._search(ex, ey, r3.xy, offsets, zero_rot)
-            xy[h], best_rot[h], val[h] = r4.xy[0], r3.rotation[0], r4.mean_loglik[0]
-        return FitResult(xy, best_rot, val)
+        h = centres.shape[0]
+        xy, rot, val = np.empty((h, 2)), np.empty(h), np.empty(h)
+        fit_alternating(beams.ex, beams.ey, np.ascontiguousarray(centres, dtype=np.float64), offsets,
+                        rotations, self.log_field, self.far, self.origin[0], self.origin[1],
+                        self.resolution_m, xy, rot, val)  # fmt: skip
+        return FitResult(xy, rot, val)
