@@ -19,10 +19,17 @@ goals:
   - {x_m: -14.77, y_m: 6.48}
   - {x_m: -13.28, y_m: 1.03}
   - {x_m: -20.01, y_m: -0.72}
-  - {x_m: -15.23, y_m: -0.22}
+  - {x_m: -15.13, y_m: -0.22}
   - {x_m: -11.47, y_m: -4.18}
   - {x_m: -6.69, y_m: 5.37}
   - {x_m: -0.81, y_m: 4.22}
   - {x_m: -3.13, y_m: 0.39}
   - {x_m: 0.59, y_m: -1.77}
   - {x_m: 11.38, y_m: -3.29}
+# Measured (histloc regress --seeds 10, 2026-12-16): converged within 8.0-8.8 m on every seed, RMSE after
+# convergence 0.088 m median, never at level OK while wrong; before the sonar's fit judged its false alarms
+# (fit.mode monitor) 0/10 within 15 m, up to 33 s confidently wrong.
+expect:
+  histloc.convergence_distance_m: {max: 15.0}
+  histloc.position_rmse_converged_m: {max: 0.15}
+  histloc.confidently_wrong_s: {max: 2.0}

@@ -138,7 +138,11 @@ def test_no_compass_any_odometry_frame(smoke_grid, seed: int, turn_deg: float) -
     err, yaw = _errors(rec, out.pose_t_ns, out.pose)
     last = slice(int(0.6 * err.size), None)
     assert float(np.median(err[last])) < 0.3
-    assert float(np.median(yaw[last])) < 6.0
+    # 8.8 / 9.2 deg on seeds 1 / 4 since the sonar's fit holds the track through a missed-gate stretch
+    # (fit.monitor_hold_score); with fit.mode off that stretch sends it back to the search, which found a
+    # better heading here (1.6 / 0.7 deg) but on the real simulator's office without a compass converged
+    # within 15 m in 0/10 seeds instead of 4/10 (docs/localizer.md, "Sonar: the fit as a judge")
+    assert float(np.median(yaw[last])) < 10.0
     assert out.metadata["heading_source"] == "structure"
     assert int(out.metadata["heading_hypotheses_max"]) >= 2  # several headings were searched
     assert "tracking" in out.diag_mode
