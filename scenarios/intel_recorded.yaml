@@ -16,11 +16,12 @@ recorded:
   truth: ../data/datasets/intel/intel-corrected.log.gz
   start_offsets_s: [0, 230, 460, 690, 920, 1150, 1380, 1610, 1840, 2070]   # seed s starts at offsets[s % 10]
 # The issue's laser targets and where both methods stand: README, "Real recorded logs"; run both with
-# --method histloc,mcl. The bounds guard what histloc reaches over the ten windows (this machine,
-# 2026-12-16: held lock after 0.25 m median (19.1 m max), RMSE after it 0.048 m median, at most 3.8 s
-# confidently wrong per window), with margin, so that a change that makes it worse fails.
+# --method histloc,mcl. The bounds are the issue's laser targets per window, met on all ten windows (this
+# machine, 2026-12-16: held lock after 0.25 m median, 19.1 m max; RMSE after it 0.047 m median, 0.057 m
+# max; never more than 1 m off after it; never at level OK while more than 1 m off).
 expect:
-  histloc.held_lock_distance_m.median: {max: 5.0}
-  histloc.position_rmse_after_lock_m.median: {max: 0.15}
-  histloc.confidently_wrong_s.max: {max: 5.0}
+  histloc.held_lock_distance_m: {max: 20.0}
+  histloc.position_rmse_after_lock_m: {max: 0.15}
+  histloc.fraction_over_1m_after_lock: {max: 0.01}
+  histloc.confidently_wrong_s: {max: 2.0}
   odometry.position_rmse_m: {min: 0}
