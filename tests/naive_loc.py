@@ -513,11 +513,13 @@ def fit_alternating(ex, ey, centres, offsets, rotations, log_field, far, ox, oy,
     for cx, cy in centres:
         _, x, y, r1 = fit_search(ex, ey, [(cx, cy)], [(0.0, 0.0)], rotations, log_field, far, ox, oy, res)[0]
         c, s = math.cos(r1), math.sin(r1)
-        tx, ty = [c * a - s * b for a, b in zip(ex, ey)], [s * a + c * b for a, b in zip(ex, ey)]
+        tx = [c * a - s * b for a, b in zip(ex, ey, strict=True)]
+        ty = [s * a + c * b for a, b in zip(ex, ey, strict=True)]
         _, x, y, _ = fit_search(tx, ty, [(x, y)], offsets, [0.0], log_field, far, ox, oy, res)[0]
         _, x, y, r3 = fit_search(ex, ey, [(x, y)], [(0.0, 0.0)], rotations, log_field, far, ox, oy, res)[0]
         c, s = math.cos(r3), math.sin(r3)
-        tx, ty = [c * a - s * b for a, b in zip(ex, ey)], [s * a + c * b for a, b in zip(ex, ey)]
+        tx = [c * a - s * b for a, b in zip(ex, ey, strict=True)]
+        ty = [s * a + c * b for a, b in zip(ex, ey, strict=True)]
         v, x, y, _ = fit_search(tx, ty, [(x, y)], offsets, [0.0], log_field, far, ox, oy, res)[0]
         out.append((v, x, y, r3))
     return out

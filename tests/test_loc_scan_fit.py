@@ -131,7 +131,8 @@ def test_monitor_turns_sonar_false_alarms_away(fr079_sim, tmp_path_factory, monk
     inp = inputs_from_simulation(fr079_sim)
     out = {}
     for name, cfg in (("monitor", LocalizerConfig()), ("off", parse_localizer_config("fit: {mode: 'off'}"))):
-        out[name] = evaluate_run(fr079_sim, {"histloc": localize_inputs(inp, config=cfg, record_timing=False)})
+        loc = localize_inputs(inp, config=cfg, record_timing=False)
+        out[name] = evaluate_run(fr079_sim, {"histloc": loc})
     mon, off = out["monitor"]["methods"]["histloc"], out["off"]["methods"]["histloc"]
     assert mon["converged"] and mon["convergence_distance_m"] < 15.0
     assert mon["confidently_wrong_s"] == 0.0
