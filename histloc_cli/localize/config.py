@@ -417,6 +417,8 @@ class FitConfig(_Model):
     # below 0.2 32 % and 98 % (docs/localizer.md)
     monitor_unsure_score: Prob = 0.15
     monitor_hold_score: Prob = 0.2
+    # the level's bound on a sonar log without a compass, where the heading is the weak part: stricter
+    monitor_unsure_score_no_compass: Prob = 0.2
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
     # search box around a hypothesis while searching globally, and the finer one while tracking

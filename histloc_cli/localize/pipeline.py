@@ -1385,7 +1385,12 @@ class _Replay:
         sigma_max = math.sqrt(_largest_eigenvalue_2x2(pose_cov[k, :2, :2]))
         unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m or loc.challenged
         # with the fit: unsure while the end points fit the map poorly at the estimate (fit.unsure_score)
-        bound = cfg.fit.monitor_unsure_score if loc.fit_monitor_only else cfg.fit.unsure_score
+        if not loc.fit_monitor_only:
+            bound = cfg.fit.unsure_score
+        elif self.inputs.compass_t_ns.size == 0:
+            bound = cfg.fit.monitor_unsure_score_no_compass
+        else:
+            bound = cfg.fit.monitor_unsure_score
         unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
