@@ -414,7 +414,7 @@ class FitConfig(_Model):
     # monitor_unsure_score; missed histogram gates are a false alarm while the fit is at least
     # monitor_hold_score. Simulated (fr079_sim, paper_office, kidnapping, intel_lab, seeds 1-5, tracks never
     # left): below 0.1 0.2 % of the tracked estimates within 0.5 m and 84 % of those more than 1 m off;
-    # below 0.2 32 % and 98 % (docs/localizer.md)
+    # below 0.15 8 % and 95 %; below 0.2 32 % and 98 % (docs/localizer.md has the trade-off per threshold)
     monitor_unsure_score: Prob = 0.15
     monitor_hold_score: Prob = 0.2
     # the level's bound on a sonar log without a compass, where the heading is the weak part: stricter
