@@ -139,3 +139,24 @@ def test_monitor_turns_sonar_false_alarms_away(fr079_sim, tmp_path_factory, monk
     assert mon["position_rmse_converged_m"] < 0.15
     assert off["convergence_distance_m"] is None or off["convergence_distance_m"] > 30.0
     assert off["confidently_wrong_s"] > 5.0
+
+
+def test_a_box_too_fine_is_a_config_error(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from histloc_cli.cli.main import cli
+
+    cfg = tmp_path / "loc.yaml"
+    cfg.write_text("fit:\n  search_step_m: 0.00001\n")
+    run = tmp_path / "run.mcap"
+    from histloc_cli.log.writer import write_simulation
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    write_simulation(simulate(load_scenario(REPO / "scenarios" / "smoke.yaml")), run)
+    out = tmp_path / "o.mcap"
+    res = CliRunner().invoke(cli, ["localize", str(run), "-o", str(out), "--config", str(cfg)])
+    assert res.exit_code == 2
+    line = res.output.strip().splitlines()[-1]
+    assert "loc.yaml" in line and "fit" in line and "at most 100000" in line
+    assert not out.exists()

@@ -381,6 +381,10 @@ class FitMode(StrEnum):
     off = "off"  # the paper's method: eq. 1-2 alone
 
 
+#: the most poses one search box of the 2-D fit may hold (FitConfig)
+MAX_FIT_POSES = 100_000
+
+
 class FitConfig(_Model):
     """The 2-D fit of the window's end points to the map around each hypothesis: evidence for the
     hypothesis, a position measurement, and while tracking a heading measurement (a departure from the paper;
@@ -436,6 +440,21 @@ class FitConfig(_Model):
     wide_step_m: PosFloat = 0.1
     wide_half_deg: NonNegFloat = 6.0
     wide_step_deg: PosFloat = 2.0
+
+    @model_validator(mode="after")
+    def _boxes(self) -> FitConfig:
+        # every pose of a box is scored per hypothesis and update: a box of millions of poses (a step of a
+        # micrometre) would hang the replay, so the count is bounded here, where the setting enters
+        for name in ("search", "track", "wide"):
+            half_m, step_m = getattr(self, f"{name}_half_m"), getattr(self, f"{name}_step_m")
+            half_deg, step_deg = getattr(self, f"{name}_half_deg"), getattr(self, f"{name}_step_deg")
+            poses = (2 * int(half_m // step_m) + 1) ** 2 * (2 * int(half_deg // step_deg) + 1)
+            if poses > MAX_FIT_POSES:
+                raise ValueError(
+                    f"the {name} box has {poses} poses ({name}_half_m / {name}_step_m, "
+                    f"{name}_half_deg / {name}_step_deg), expected at most {MAX_FIT_POSES}"
+                )
+        return self
 
 
 class OutputConfig(_Model):
