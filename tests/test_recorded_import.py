@@ -404,3 +404,28 @@ def test_rosbag1_pointcloud_sonar(tmp_path: Path) -> None:
     with LogReader(out) as r:
         cols = r.read_columns(T.SONAR_RANGE)
     assert sorted(set(cols["frame_id"].tolist())) == [f"sonar_{i:02d}" for i in range(8)]
+
+
+def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -> None:
+    """The laser fit's level rule and settings act on the real slice: a bound no pose can reach keeps every
+    update at WARN; with the fit off the estimate is the histogram method's alone (and differs)."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = intel_slice
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    variants = (("default", "{}"), ("strict", "fit: {unsure_score: 1.0}"), ("off", "fit: {mode: 'off'}"))
+    for name, text in variants:
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    assert out["default"].metadata["fit"] == "on" and out["off"].metadata["fit"] == "off"
+    assert int(np.sum(out["default"].diag_level == 0)) > 20
+    assert not np.any(out["strict"].diag_level == 0)  # tracking, but never OK: the fit score is the bound
+    assert "tracking" in out["strict"].diag_mode
+    # the level rule changes no estimate
+    np.testing.assert_array_equal(out["strict"].pose, out["default"].pose)
+    assert not np.array_equal(out["off"].pose, out["default"].pose)

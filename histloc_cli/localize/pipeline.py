@@ -43,7 +43,12 @@ from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
 from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
-from histloc_cli.localize.mcl.sensor import COMBINE_PRODUCT, build_likelihood_field, likelihood_field_loglik
+from histloc_cli.localize.mcl.sensor import (
+    COMBINE_PRODUCT,
+    build_likelihood_field,
+    likelihood_field_loglik,
+    map_distance_m,
+)
 from histloc_cli.localize.ovt import OvtTables, orientation_update, ovt_polar_histogram, wrap_angle
 from histloc_cli.localize.scan_fit import FitBeams, ScanFit
 from histloc_cli.localize.step_kernels import (
@@ -419,9 +424,9 @@ class _Localizer:
         return (self.fitter is not None and not self.fit_monitor_only and self.beams is not None
                 and self.beams.ex.size >= MIN_FIT_BEAMS)  # fmt: skip
 
-    def monitor_fit(self) -> None:
-        """``fit.mode: monitor``: the tracked estimate's fit score, for its level only (nothing else
-        changes)."""
+    def score_tracked(self) -> None:
+        """The tracked estimate's fit score (:attr:`fit_score`), changing nothing else: every update in
+        ``fit.mode: monitor``, and in every mode the update that switches to tracking (its level)."""
         self.fit_rotation = self.fit_score = None
         if self.fitter is None or self.beams is None or self.beams.ex.size < MIN_FIT_BEAMS:
             return
@@ -436,7 +441,7 @@ class _Localizer:
         ``fit.weight`` x the mean log-likelihood of the end points there is added to ``log_l`` (its
         evidence this update), and while tracking the fitted rotation is kept for eq. 8."""
         if self.fit_monitor_only:
-            self.monitor_fit()
+            self.score_tracked()
             return log_l
         self.fit_rotation = self.fit_score = None
         if not self.fitting() or not len(self.hyps):
@@ -668,7 +673,7 @@ class _Localizer:
         if self.fit_monitor_only and not fit_failed:
             # fit.mode monitor: the tracked pose's fit to the map still good (fit.monitor_unsure_score) says
             # the missed gates are a false alarm (a door, a room entered, people)
-            self.monitor_fit()
+            self.score_tracked()
             if self.fit_score is not None and self.fit_score >= self.cfg.fit.monitor_hold_score:
                 return True
         self.far_fit_score = None
@@ -729,6 +734,7 @@ class _Localizer:
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
             self.fit_monitor.reset()
+            self.score_tracked()  # this update's level is judged by the fit as well
             return True
         return False
 
@@ -837,6 +843,7 @@ class _Replay:
         if lg.size_cells <= 0 or lg.size_cells % 2 or lg.resolution_m <= 0:
             raise ValueError("local_grid.size_cells must be even and > 0, resolution_m > 0")
         self.inputs, self.cfg, self.hmap = inputs, cfg, hmap
+        self._map_dist: np.ndarray | None = None
         self.odom = _Odometry(inputs.odom_t_ns, inputs.odom_pose)
         rng = inputs.reading_range_m
         echo = np.isfinite(rng) & (rng > 0) & (rng < inputs.reading_range_max_m * 0.999)
@@ -898,7 +905,7 @@ class _Replay:
                                    track_step_m=fc.track_step_m, track_half_deg=fc.track_half_deg,
                                    track_step_deg=fc.track_step_deg, wide_half_m=fc.wide_half_m,
                                    wide_step_m=fc.wide_step_m, wide_half_deg=fc.wide_half_deg,
-                                   wide_step_deg=fc.wide_step_deg)  # fmt: skip
+                                   wide_step_deg=fc.wide_step_deg, dist_m=self.map_distance())  # fmt: skip
         self.branches = [first]
         # heading hypotheses are (re)made at the next structural reading: at the start, and after the tracked
         # hypothesis was lost (without a compass a kidnap leaves the heading open too)
@@ -960,8 +967,15 @@ class _Replay:
         mapdirs = structure.MapDirections(grid, self.hmap.params.resolution_m, pair_min_m=sc.pair_min_m,
                                           pair_max_m=sc.pair_max_m, smooth_deg=sc.smooth_deg)  # fmt: skip
         t = self.inputs.reading_t_ns[idx]
-        field, far = build_likelihood_field(self.inputs.grid, sigma_hit_m=sc.evidence_sigma_m, max_dist_m=2.0)
+        field, far = build_likelihood_field(self.inputs.grid, sigma_hit_m=sc.evidence_sigma_m, max_dist_m=2.0,
+                                            dist_m=self.map_distance())
         return _StructureInputs(mapdirs, t, end_x, end_y, field, far)
+
+    def map_distance(self) -> np.ndarray:
+        """The map's distance transform, once per replay (shared by the structural evidence and the fit)."""
+        if self._map_dist is None:
+            self._map_dist = map_distance_m(self.inputs.grid)
+        return self._map_dist
 
     def load_kernels(self) -> None:
         """Load every per-update kernel once before the loop (:func:`_load_kernels`)."""

@@ -179,7 +179,8 @@ class FitResult:
 class ScanFit:
     """The likelihood field of one map, tabulated as logs, and the two search boxes (``fit.*`` settings).
 
-    ``range_max_m`` is the z_max of the z_rand term (one value per replay: the log's sensor range)."""
+    ``range_max_m`` is the z_max of the z_rand term (one value per replay: the log's sensor range);
+    ``dist_m`` the map's distance transform if the caller has it (``mcl.sensor.map_distance_m``)."""
 
     def __init__(
         self,
@@ -203,8 +204,9 @@ class ScanFit:
         wide_step_m: float = 0.1,
         wide_half_deg: float = 6.0,
         wide_step_deg: float = 2.0,
+        dist_m: np.ndarray | None = None,
     ) -> None:
-        field, far = build_likelihood_field(grid, sigma_hit_m=sigma_m, max_dist_m=max_dist_m)
+        field, far = build_likelihood_field(grid, sigma_hit_m=sigma_m, max_dist_m=max_dist_m, dist_m=dist_m)
         rnd = z_rand / range_max_m
         self.log_field = np.log(z_hit * field.astype(np.float64) + rnd).astype(np.float32)
         self.far = float(np.float32(math.log(z_hit * far + rnd)))

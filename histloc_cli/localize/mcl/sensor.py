@@ -43,20 +43,26 @@ COMBINE_PRODUCT = 1
 
 
 def build_likelihood_field(
-    grid: GridMap, *, sigma_hit_m: float, max_dist_m: float
+    grid: GridMap, *, sigma_hit_m: float, max_dist_m: float, dist_m: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
     """The Gaussian factor ``exp(-d^2 / (2 sigma^2))`` per map cell, d the distance [m] to the nearest
     occupied cell capped at ``max_dist_m``; and the same factor at the cap (used off the map).
 
     Returns (float32 (H, W), float); float32 halves the table the kernel looks up at random. Only occupied
-    cells are obstacles (AMCL ``map_update_cspace``).
+    cells are obstacles (AMCL ``map_update_cspace``). ``dist_m``: :func:`map_distance_m` of ``grid`` when
+    the caller has it already (one distance transform for several fields of the same map).
     """
-    occupied = np.ascontiguousarray(grid.occupancy == 100)
-    dist_m = distance_to_obstacle_m(occupied, grid.resolution_m)  # inf without any occupied cell
+    if dist_m is None:
+        dist_m = map_distance_m(grid)
     dist_m = np.minimum(dist_m, max_dist_m)
     two_s2 = 2.0 * sigma_hit_m * sigma_hit_m
     table = np.exp(-(dist_m * dist_m) / two_s2).astype(np.float32)
     return table, float(np.float32(math.exp(-(max_dist_m * max_dist_m) / two_s2)))
+
+
+def map_distance_m(grid: GridMap) -> np.ndarray:
+    """float64 (H, W): distance [m] from each cell to the nearest occupied cell (inf without any)."""
+    return distance_to_obstacle_m(np.ascontiguousarray(grid.occupancy == 100), grid.resolution_m)
 
 
 @njit
