@@ -17,7 +17,7 @@ recorded:
   start_offsets_s: [0, 230, 460, 690, 920, 1150, 1380, 1610, 1840, 2070]   # seed s starts at offsets[s % 10]
 # The issue's laser targets and where both methods stand: README, "Real recorded logs"; run both with
 # --method histloc,mcl. The bounds are the issue's laser targets per window, met on all ten windows (this
-# machine, 2026-12-16: held lock after 0.25 m median, 19.1 m max; RMSE after it 0.047 m median, 0.057 m
+# machine, 2026-12-16: held lock after 0.15 m median, 4.6 m max; RMSE after it 0.047 m median, 0.057 m
 # max; never more than 1 m off after it; never at level OK while more than 1 m off).
 expect:
   histloc.held_lock_distance_m: {max: 20.0}
