@@ -134,7 +134,10 @@ def _localize(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]
     )
     odo_yaw_c = yaw_rmse_deg(ot, opose[:, 2], run, t_conv) if t_conv is not None else float("nan")
     n_upd = int(loc.pose_t_ns.size)
+    gi = np.clip(np.searchsorted(run.gt_t_ns, loc.pose_t_ns, side="right") - 1, 0, run.gt_t_ns.size - 1)
+    right = np.hypot(*(loc.pose[:, :2] - run.gt_pose[gi, :2]).T) < 0.5
     return {
+        "ok_right": float(np.mean(loc.diag_level[right] == 0)) if right.any() else None,
         "scenario": scenario,
         "seed": seed,
         "variant": vname,
@@ -207,6 +210,9 @@ def summarize(rows: list[dict[str, Any]], *, within_m: float) -> list[dict[str, 
                 else None,
                 "recovery_m_max": max((r["recovery_m"] or math.inf) for r in rs) if rec else None,
                 "wrong_s_max": max((r["wrong_s"] or 0.0) for r in rs),
+                "wrong_s_total": sum((r["wrong_s"] or 0.0) for r in rs),
+                "ok_right_median": statistics.median([r["ok_right"] for r in rs if r["ok_right"] is not None]
+                                                     or [float("nan")]),
                 "x_realtime_median": statistics.median([r["x_realtime"] for r in rs]),
                 "updates_per_s_median": statistics.median([r["updates_per_s"] for r in rs]),
             }

@@ -147,8 +147,10 @@ def run_windows(args: argparse.Namespace) -> None:
                 "rmse": float(np.sqrt(np.mean(err[after] ** 2))) if lock is not None else None,
                 "over1": float(np.mean(err[after] > 1.0)) if lock is not None else None,
                 "cw_s": float(np.sum((level == 0) & (err > 1.0)) * cfg.update_period_s),
+                "ok_n": int(np.sum((level == 0) & (err < 0.5))), "good_n": int(np.sum(err < 0.5)),
             })  # fmt: skip
         held = sum(r["lock_m"] is not None and r["lock_m"] <= args.lock_within_m for r in rows)
+        ok_share = sum(r["ok_n"] for r in rows) / max(sum(r["good_n"] for r in rows), 1)
         rmse = [r["rmse"] for r in rows if r["rmse"] is not None]
         cells = " ".join(_cell(r) for r in rows)
         print(f"{args.dataset}{' sonar' if args.sonar else ''}{' true-heading' if args.true_heading else ''} "
@@ -158,6 +160,7 @@ def run_windows(args: argparse.Namespace) -> None:
               f"after "
               f"lock {np.mean([r['over1'] for r in rows if r['over1'] is not None] or [np.nan]):.3f} (mean), "
               f"in {sum(r['over1'] is not None and r['over1'] > 0.01 for r in rows)} windows > 1 %; "
+              f"level OK while < 0.5 m: {ok_share:.2f}; "
               f"{n_upd / wall:.0f} updates/s | {cells}")  # fmt: skip
 
 

@@ -284,7 +284,17 @@ class SensorFailureEvent(_Model):
         raise ValueError(f"expected 'sonar', 'sonar_NN' or 'compass', got {v!r}")
 
 
-Event = Annotated[KidnapEvent | SensorFailureEvent, Field(discriminator="type")]
+class CompassBiasEvent(_Model):
+    """The compass reads ``bias_deg`` off for a stretch (a steel-framed wing, a machine hall, a magnet on the
+    robot): added to every reading from ``time_s`` for ``duration_s``."""
+
+    type: Literal["compass_bias"]
+    time_s: NonNegFloat
+    duration_s: PosFloat
+    bias_deg: Annotated[float, Field(ge=-180.0, le=180.0)]
+
+
+Event = Annotated[KidnapEvent | SensorFailureEvent | CompassBiasEvent, Field(discriminator="type")]
 
 
 # ------------------------------------------------------------------ things the map does not have

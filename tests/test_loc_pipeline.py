@@ -323,3 +323,26 @@ def test_loading_the_kernels_before_the_loop_changes_no_estimate(
     np.testing.assert_array_equal(warmed.pose_cov, plain.pose_cov)
     np.testing.assert_array_equal(warmed.hyp_prob, plain.hyp_prob)
     assert warmed.diag_mode == plain.diag_mode
+
+
+def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """scenarios/compass_bias.yaml, seed 3: the compass reads 30 deg off from 60 s to 180 s while the track
+    holds on the OVT heading. When the track is later lost inside that stretch, the heading must not be
+    re-initialized from the compass (orientation.distrust_travel_m): with the rule the run converges early
+    and is never confidently wrong; without it (measured) it re-localizes at a far place along the biased
+    heading and stays there for good, 23 s at level OK."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "compass_bias.yaml"), seed=3)
+    out = {}
+    for name, text in (("default", "{}"), ("off", "orientation: {distrust_travel_m: null}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        out[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+    assert out["default"]["converged"] and out["default"]["convergence_distance_m"] < 15.0
+    assert out["default"]["confidently_wrong_s"] == 0.0
+    assert out["default"]["position_rmse_converged_m"] < 0.15
+    assert not out["off"]["converged"]
+    assert out["off"]["confidently_wrong_s"] > 5.0

@@ -31,7 +31,10 @@ SLICE_S = 60.0
 @pytest.fixture(scope="module")
 def intel_slice(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The first 60 s of the real Intel raw log (bz2) and the corrected lines of the same span (gz)."""
-    out = tmp_path_factory.mktemp("intel")
+    return _intel_slice(tmp_path_factory.mktemp("intel"), SLICE_S)
+
+
+def _intel_slice(out: Path, slice_s: float) -> tuple[Path, Path]:
     raw_lines: list[str] = []
     t0 = None
     with bz2.open(INTEL / "intel.clf.bz2", "rt") as fh:
@@ -40,19 +43,19 @@ def intel_slice(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
             if w and w[0] in ("ODOM", "FLASER"):
                 t = float(w[-3])
                 t0 = t if t0 is None else t0
-                if t - t0 > SLICE_S:
+                if t - t0 > slice_s:
                     break
             raw_lines.append(line)
     cor_lines: list[str] = []
     with gzip.open(INTEL / "intel-corrected.log.gz", "rt") as fh:
         for line in fh:
             w = line.split()
-            if w and w[0] in ("ODOM", "FLASER", "NEFF") and len(w) > 3 and float(w[-3]) > SLICE_S:
+            if w and w[0] in ("ODOM", "FLASER", "NEFF") and len(w) > 3 and float(w[-3]) > slice_s:
                 break
             cor_lines.append(line)
-    raw = out / "intel60.clf.bz2"
+    raw = out / f"intel{slice_s:g}.clf.bz2"
     raw.write_bytes(bz2.compress("".join(raw_lines).encode()))
-    cor = out / "intel60-corrected.log.gz"
+    cor = out / f"intel{slice_s:g}-corrected.log.gz"
     cor.write_bytes(gzip.compress("".join(cor_lines).encode(), mtime=0))
     return raw, cor
 
@@ -429,3 +432,34 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     # the level rule changes no estimate
     np.testing.assert_array_equal(out["strict"].pose, out["default"].pose)
     assert not np.array_equal(out["off"].pose, out["default"].pose)
+
+
+def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
+    """The pseudo-sonar level rule without a compass (fit.monitor_margin_unsure_no_compass) on 200 s of the
+    real Intel log: the tracked place must fit the end points at least as well as the best far place. It
+    only ever turns OK into WARN: the same estimates with the rule, without it and with a bound no place
+    can reach (then tracking is never OK), and fewer OK updates with it than without."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = _intel_slice(tmp_path, 200.0)
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    key = "fit: {monitor_margin_unsure_no_compass: "
+    for name, text in (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}")):
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    assert out["default"].metadata["fit"] == "monitor"
+    tracking = np.array([m == "tracking" for m in out["default"].diag_mode])
+    assert tracking.sum() > 30
+    ok = {name: int(np.sum(r.diag_level == 0)) for name, r in out.items()}
+    assert ok["strict"] == 0
+    assert 0 < ok["default"] < ok["none"]
+    # OK only while tracking, and never before the first comparison of a track (its first update)
+    first = np.flatnonzero(tracking)[0]
+    assert out["default"].diag_level[first] == 1
+    for name in ("none", "strict"):
+        np.testing.assert_array_equal(out[name].pose, out["default"].pose)

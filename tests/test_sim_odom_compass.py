@@ -146,3 +146,26 @@ def test_everything_new_at_once_gives_the_same_bytes_per_seed(tmp_path: Path) ->
     a, c = load_simulation(paths[0]), load_simulation(paths[2])
     assert a.metadata["odom_frame_offset"] != c.metadata["odom_frame_offset"]
     assert int(a.metadata["sim_people_stop_steps"]) >= 0 and a.compass_mount is None
+
+
+def test_compass_bias_event_offsets_exactly_its_stretch(tmp_path: Path) -> None:
+    """``{type: compass_bias}``: every compass reading stamped inside [time_s, time_s + duration_s) reads
+    ``bias_deg`` more (wrapped), every other reading and stream is bit-identical; without a compass it is
+    an error naming the event."""
+    from histloc_cli.errors import ScenarioError
+    from histloc_cli.log.records import EPOCH_NS
+
+    plain = simulate(small(tmp_path, name="plain"))
+    ev = {"type": "compass_bias", "time_s": 10.0, "duration_s": 8.0, "bias_deg": 170.0}
+    biased = simulate(small(tmp_path, name="biased", events=[ev]))
+    for name in (*SAME_STREAMS, "odom_pose", "compass_t_ns"):
+        np.testing.assert_array_equal(getattr(biased, name), getattr(plain, name), err_msg=name)
+    t = (biased.compass_t_ns - EPOCH_NS) / 1e9  # the simulated time since the start
+    inside = (t >= 10.0) & (t < 18.0)
+    assert 0 < inside.sum() < inside.size
+    d = np.degrees(np.angle(np.exp(1j * (biased.compass_heading_rad - plain.compass_heading_rad))))
+    np.testing.assert_allclose(d[inside], 170.0, atol=1e-9)
+    np.testing.assert_array_equal(biased.compass_heading_rad[~inside], plain.compass_heading_rad[~inside])
+    assert np.all(np.abs(biased.compass_heading_rad) <= math.pi)
+    with pytest.raises(ScenarioError, match=r"events\[0\]\.type.*no compass"):
+        simulate(small(tmp_path, name="nocompass", robot={"compass": None}, events=[ev]))

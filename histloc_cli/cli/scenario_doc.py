@@ -115,10 +115,11 @@ EXTRA_DESCRIPTIONS: dict[str, str] = {
     "noise.compass.disturbances[].y_m": "centre y in frame `map`",
     "noise.compass.disturbances[].name": "label (informative)",
     "events": "kidnaps and sensor failures, in time order",
-    "events[].type": "`kidnap` or `sensor_failure`",
+    "events[].type": "`kidnap`, `sensor_failure` or `compass_bias`",
+    "events[].bias_deg": "compass bias: added to every compass reading during the stretch",
     "events[].time_s": "when it happens (simulated time since start)",
     "events[].to": "kidnap: the new true pose (odometry does not notice)",
-    "events[].duration_s": "sensor failure: how long the sensor is silent",
+    "events[].duration_s": "sensor failure: how long the sensor is silent; compass bias: how long it lasts",
     "events[].sensor": "sensor failure: `sonar` (all), `sonar_NN`, or `compass`",
     "methods": "localization methods `histloc run` and `histloc regress` run on this scenario when no "
     "`--method` is given: `histloc` (the paper's histogram method) and/or `mcl` (Monte Carlo localization)",

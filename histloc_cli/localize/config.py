@@ -308,6 +308,10 @@ class OrientationConfig(_Model):
     # docs/localizer.md.
     reinit_travel_m: PosFloat | None = 6.0
     reinit_spread_deg: PosFloat = 10.0  # about 3.5 sigma of the compass noise (2.5-3 deg RMSE measured)
+    # A compass refused by its gate over this much travel of a holding track is biased for a stretch (the
+    # track's heading is right, the compass is not: a kidnap loses the track within a few updates): until it
+    # agrees again neither re-initialization above uses it (scenarios/compass_bias.yaml). None = off.
+    distrust_travel_m: PosFloat | None = 3.0
     rebuild_grid_deg: NonNegFloat = 0.5  # rebuild the local grid with theta_hat when it moved this much
     # orientation uncertainty (for the output covariance): odometry drift and the spread of Theta_M
     sigma_per_rad: NonNegFloat = 0.03  # std of the heading increment per radian turned
@@ -423,6 +427,18 @@ class FitConfig(_Model):
     monitor_hold_score: Prob = 0.2
     # the level's bound on a sonar log without a compass, where the heading is the weak part: stricter
     monitor_unsure_score_no_compass: Prob = 0.2
+    # fit.mode monitor, at each challenge (gating.challenge_every): the tracked pose's mean log-likelihood per
+    # end point minus that of the best place farther than hypotheses.challenger_distance_m among the global
+    # step's top_nodes (each fitted), smoothed with monitor_margin_alpha (weight of the newest). Level WARN
+    # while it is below the bound, and until it was first measured; None: not used. Without a compass the
+    # bound is 0 (the tracked place must fit at least as well as any far one): on the pseudo-sonar windows
+    # (10 per log) the time at level OK while more than 1 m off fell from 252 / 110 s to 94 / 32 s in all,
+    # the share of the estimates within 0.5 m at level OK from 0.60 / 0.88 to 0.50 / 0.73. With a compass
+    # it is not used: in the simulated office (many alike rooms) even -0.2 cut that share from 0.75 to 0.51
+    # (docs/localizer.md has the table)
+    monitor_margin_alpha: OpenProb = 0.3
+    monitor_margin_unsure: float | None = None
+    monitor_margin_unsure_no_compass: float | None = 0.0
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
     # search box around a hypothesis while searching globally, and the finer one while tracking

@@ -238,6 +238,10 @@ class _Localizer:
         self.off_first = self.off_mean = 0.0
         self.off_n = 0
         self.n_heading_reinit = 0
+        # travel of the holding track over which the compass was refused in a row, and whether it is
+        # distrusted (orientation.distrust_travel_m)
+        self.refused_travel_m = 0.0
+        self.compass_distrusted = False
         self.lost_track = False  # tracking dropped back to the global search in the last update
         self.n_false_alarms = 0  # failed gates overruled by the exit challenger
         self.challenge_count = 0
@@ -253,6 +257,10 @@ class _Localizer:
         # the last global step's fitted candidates: mean log-likelihood per end point (as its positions)
         self.candidate_fit = np.zeros(0)
         self.far_fit_score: float | None = None  # the challenger's geometric-mean likelihood (last margin)
+        # fit.mode monitor: the tracked pose's mean log-likelihood per end point minus that of the best far
+        # place of the global step's fitted top nodes, smoothed over the challenges (fit.monitor_margin_*)
+        self.fit_margin: float | None = None
+        self.fit_margin_ema: float | None = None
         # while tracking with the fit: the geometric-mean likelihood per end point at the fitted pose
         # against its running mean (fit.feasible_ratio); a histogram gate that fails while the fit holds is
         # a false alarm, a fit that fails fit.fail_updates times in a row is a lost track
@@ -615,7 +623,13 @@ class _Localizer:
         self.challenge_count += 1
         if g.challenge_every <= 0 or self.challenge_count % g.challenge_every or len(self.hyps) != 1:
             return
+        self.fit_margin = None
         margin = self._track_margin(hx, hy)
+        if self.fit_margin is not None:
+            a = self.cfg.fit.monitor_margin_alpha
+            prev_fit = self.fit_margin_ema
+            new = self.fit_margin
+            self.fit_margin_ema = new if prev_fit is None else (1 - a) * prev_fit + a * new
         if margin is None:
             return
         a = g.challenge_alpha
@@ -645,7 +659,25 @@ class _Localizer:
             return None
         if self.fitting():
             self.far_fit_score = math.exp(float(self.candidate_fit[j]))
+        elif self.fit_monitor_only:
+            self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
+
+    def _monitor_fit_margin(
+        self, node_xy: np.ndarray, node_log_l: np.ndarray, xy: np.ndarray
+    ) -> float | None:
+        """fit.mode monitor: the mean log-likelihood per end point of the tracked pose's fit minus the best
+        of the global step's ``fit.top_nodes`` nodes (each fitted) farther than
+        ``hypotheses.challenger_distance_m`` [nats per end point]; None without end points or far nodes."""
+        if self.fitter is None or self.beams is None or self.beams.ex.size < MIN_FIT_BEAMS:
+            return None
+        top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
+        r = self.fitter.fit(self.beams, node_xy[top])
+        far = np.hypot(r.xy[:, 0] - xy[0], r.xy[:, 1] - xy[1]) > self.cfg.hypotheses.challenger_distance_m
+        if not far.any():
+            return None
+        own = float(self.fitter.fit(self.beams, xy[None, :], tracking=True).mean_loglik[0])
+        return own - float(r.mean_loglik[far].max())
 
     def _track_failed(
         self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float, have_data: bool
@@ -700,6 +732,7 @@ class _Localizer:
         have been a false alarm); after a real kidnap its likelihood falls far below the new candidates'."""
         self.mode = MODE_GLOBAL
         self.challenge_ema, self.challenged, self.challenge_fails = None, False, 0
+        self.fit_margin_ema = None
         self.fit_monitor.reset()
         self.heading_lost = True  # a kidnap moves the heading too: the compass re-initializes it
         self.unique_count = 0
@@ -734,6 +767,7 @@ class _Localizer:
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
             self.fit_monitor.reset()
+            self.fit_margin_ema = None
             self.score_tracked()  # this update's level is judged by the fit as well
             return True
         return False
@@ -1127,6 +1161,8 @@ class _Replay:
 
         compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
         reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
+        if compass is not None and self.structure is None:
+            self.judge_compass(loc, compass_ok, motion.dist)
         theta_used = reading if (compass_ok and reading is not None) else theta_bar
         if self.structure is not None and compass_ok and reading is not None:
             # the structural heading is the measurement of eq. 8 (Theta_M := reading) in every mode
@@ -1291,11 +1327,23 @@ class _Replay:
                                 oc.mean_threshold, ref)  # fmt: skip
         return ref, n
 
+    def judge_compass(self, loc: _Localizer, accepted: bool, dist: float) -> None:
+        """A compass that its gate refuses over ``orientation.distrust_travel_m`` of a holding track is
+        distrusted until a reading passes the gate again."""
+        limit = self.cfg.orientation.distrust_travel_m
+        if accepted or limit is None:
+            loc.refused_travel_m, loc.compass_distrusted = 0.0, False
+        elif loc.mode == MODE_TRACKING:
+            loc.refused_travel_m += dist
+            loc.compass_distrusted = loc.compass_distrusted or loc.refused_travel_m >= limit
+
     def compass_reinit(self, loc: _Localizer, compass: float | None, theta_hat: float, dist: float) -> float:
         """A kidnap turns the robot too: after a lost track the compass re-initializes theta_hat when they
         differ by more than ``orientation.reinit_deg``; while searching globally, a compass that disagrees by
         a steady offset over ``reinit_travel_m`` does so as well (a magnetic disturbance is local)."""
         oc = self.cfg.orientation
+        if loc.compass_distrusted:
+            compass = None  # biased for a stretch: the heading is the track's (judge_compass)
         if loc.heading_lost:
             loc.heading_lost = False
             if compass is not None and abs(_wrap(float(compass) - theta_hat)) > math.radians(oc.reinit_deg):
@@ -1406,6 +1454,12 @@ class _Replay:
         else:
             bound = cfg.fit.monitor_unsure_score
         unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
+        margin_bound = (cfg.fit.monitor_margin_unsure_no_compass if self.inputs.compass_t_ns.size == 0
+                        else cfg.fit.monitor_margin_unsure)  # fmt: skip
+        if loc.fit_monitor_only and mode == MODE_TRACKING and margin_bound is not None:
+            # sonar: OK only once the end points have fitted the tracked place at least as well as any far one
+            m = loc.fit_margin_ema
+            unsure = unsure or m is None or m < margin_bound
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
         if t >= self.next_belief:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -47,6 +47,7 @@ from histloc_cli.maps import GridMap, load_map
 from histloc_cli.scenario import (
     ODOM_FRAME_RANDOM_XY_M,
     BoxChange,
+    CompassBiasEvent,
     KidnapEvent,
     LoadedScenario,
     Pose2D,
@@ -597,6 +598,8 @@ def check_scenario(loaded: LoadedScenario, world: World, nav_grid: NavigationGri
             )
         if isinstance(ev, SensorFailureEvent) and ev.sensor == "compass" and sc.robot.compass is None:
             raise fail(f"events[{i}].sensor", "the robot has no compass (robot.compass is null) to fail")
+        if isinstance(ev, CompassBiasEvent) and sc.robot.compass is None:
+            raise fail(f"events[{i}].type", "the robot has no compass (robot.compass is null) to bias")
         if isinstance(ev, SensorFailureEvent) and ev.sensor.startswith("sonar_"):
             n = len(sc.robot.sonar.transducers)
             if int(ev.sensor[6:]) >= n:
@@ -758,8 +761,8 @@ def _position(text: str, field: str) -> tuple[int | None, int | None]:
     return position_of(text, tuple(loc))
 
 
-def _failure_mask(t_ns: np.ndarray, events: list[SensorFailureEvent]) -> np.ndarray:
-    """bool: True where a message stamped ``t_ns`` (relative) falls inside one of the failures."""
+def _failure_mask(t_ns: np.ndarray, events: Sequence[SensorFailureEvent | CompassBiasEvent]) -> np.ndarray:
+    """bool: True where a message stamped ``t_ns`` (relative) falls inside one of the events' stretches."""
     mask = np.zeros(t_ns.shape, dtype=bool)
     for ev in events:
         start = int(round(ev.time_s * 1e9))
@@ -928,6 +931,10 @@ def simulate(
         mount_y_m=mount.y_m if mount is not None else 0.0,
     )
     heading = compass_headings(compass_model, out_pose[idx_compass], out_speed[idx_compass], z=compass_z)
+    for ev in sc.events:
+        if isinstance(ev, CompassBiasEvent):  # a stretch of biased readings
+            on = _failure_mask(schedule.compass_t_ns, [ev])
+            heading[on] = np.mod(heading[on] + math.radians(ev.bias_deg) + math.pi, 2.0 * math.pi) - math.pi
     report(0.96)
 
     failures = [ev for ev in sc.events if isinstance(ev, SensorFailureEvent)]
