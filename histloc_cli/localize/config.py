@@ -122,6 +122,13 @@ class LocalGridConfig(_Model):
     # readings accumulated (with odometry) into one local grid; 24 = 1.5 ring cycles of 16 sonars
     # (paper_office, 20 seeds: 16 / 24 / 32 / 48 / 64 swept, docs/localizer.md)
     window_readings: Annotated[int, Field(ge=1, le=4096)] = 24
+    # sonar: and every reading of the last window_s seconds, for a ring that fires faster than the simulated
+    # Pioneer's 25 readings/s (24 readings span about 1 s there; the 8 pseudo-sonars of a 5 Hz laser give 40
+    # readings/s); 0: window_readings alone. Held lock within 30 m on 20 windows of each recorded log
+    # (Intel / Freiburg 079): 12 / 15 of 20 with 24 readings, 16 / 19 with 1.0 s; simulated, seeds 11-30:
+    # paper_office_nocompass within 15 m 3 -> 10 of 20, intel_lab 15 -> 18, kidnapping recovered within
+    # 25 m 8 -> 10 (docs/localizer.md, "Real logs")
+    window_s: Annotated[float, Field(ge=0, le=60)] = 1.0
     # laser beams: 360 = 2 Intel scans of 180 (with the true heading about the same ranking of the true node
     # as 720 beams, measured with a loader of our own in development; half the cost)
     window_readings_laser: Annotated[int, Field(ge=1, le=100000)] = 360
@@ -432,8 +439,9 @@ class FitConfig(_Model):
     # step's top_nodes (each fitted), smoothed with monitor_margin_alpha (weight of the newest). Level WARN
     # while it is below the bound, and until it was first measured; None: not used. Without a compass the
     # bound is 0 (the tracked place must fit at least as well as any far one): on the pseudo-sonar windows
-    # (10 per log) the time at level OK while more than 1 m off fell from 252 / 110 s to 94 / 32 s in all,
-    # the share of the estimates within 0.5 m at level OK from 0.60 / 0.88 to 0.50 / 0.73. With a compass
+    # (10 per log, 24-reading window) the time at level OK while more than 1 m off fell from 252 / 110 s
+    # to 94 / 32 s in all, the share of the estimates within 0.5 m at level OK from 0.60 / 0.88 to
+    # 0.50 / 0.73. With a compass
     # it is not used: in the simulated office (many alike rooms) even -0.2 cut that share from 0.75 to 0.51
     # (docs/localizer.md has the table)
     monitor_margin_alpha: OpenProb = 0.3

@@ -910,9 +910,12 @@ class _Replay:
         self.odo_upd = self.odom.at(self.upd_t)
         self.compass_upd = _previous_sample(inputs.compass_t_ns, inputs.compass_heading_rad, self.upd_t)
         self.win_hi = np.searchsorted(t_read, self.upd_t, side="right")
+        lo = self.win_hi - window
+        if not laser and lg.window_s > 0:
+            # at least window_readings, and all of the last window_s seconds (a faster ring)
+            lo = np.minimum(lo, np.searchsorted(t_read, self.upd_t - int(lg.window_s * 1e9), side="right"))
         self.win_lo = np.maximum(
-            np.searchsorted(t_read, self.upd_t - int(lg.window_max_age_s * 1e9), side="right"),
-            self.win_hi - window,
+            np.searchsorted(t_read, self.upd_t - int(lg.window_max_age_s * 1e9), side="right"), lo
         )
         echo_cum = np.concatenate([[0], np.cumsum((self.rng_used > 0) & self.echo)])
         self.have_data_upd = (echo_cum[self.win_hi] - echo_cum[self.win_lo]) >= cfg.min_readings_per_update
