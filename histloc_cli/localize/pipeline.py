@@ -192,6 +192,8 @@ class _Localizer:
         # the 2-D fit of the end points (fit.mode; set by the replay, shared by the heading hypotheses)
         self.fitter: ScanFit | None = None
         self.fit_monitor_only = False
+        # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
+        self.margin_bound: float | None = None
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -659,7 +661,7 @@ class _Localizer:
             return None
         if self.fitting():
             self.far_fit_score = math.exp(float(self.candidate_fit[j]))
-        elif self.fit_monitor_only:
+        elif self.margin_bound is not None:
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
 
@@ -932,6 +934,9 @@ class _Replay:
         self.fit_on = fc.mode == FitMode.on or (fc.mode == FitMode.auto and laser)
         monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser)
         first.fit_monitor_only = monitor and not self.fit_on
+        if first.fit_monitor_only:
+            first.margin_bound = (fc.monitor_margin_unsure_no_compass if inputs.compass_t_ns.size == 0
+                                  else fc.monitor_margin_unsure)  # fmt: skip
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
@@ -1457,12 +1462,10 @@ class _Replay:
         else:
             bound = cfg.fit.monitor_unsure_score
         unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
-        margin_bound = (cfg.fit.monitor_margin_unsure_no_compass if self.inputs.compass_t_ns.size == 0
-                        else cfg.fit.monitor_margin_unsure)  # fmt: skip
-        if loc.fit_monitor_only and mode == MODE_TRACKING and margin_bound is not None:
+        if loc.margin_bound is not None and mode == MODE_TRACKING:
             # sonar: OK only once the end points have fitted the tracked place at least as well as any far one
             m = loc.fit_margin_ema
-            unsure = unsure or m is None or m < margin_bound
+            unsure = unsure or m is None or m < loc.margin_bound
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
         if t >= self.next_belief:
