@@ -330,7 +330,8 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
     holds on the OVT heading. When the track is later lost inside that stretch, the heading must not be
     re-initialized from the compass (orientation.distrust_travel_m): with the rule the run converges early
     and is never confidently wrong; without it (measured) it re-localizes at a far place along the biased
-    heading, 15 s of it at level OK, and converges only after the bias ends (117 m of travel)."""
+    heading (4 s of it at level OK, 15 s before a new track had to prove itself against the far places) and
+    converges only after the bias ends (117 m of travel)."""
     from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
@@ -345,4 +346,4 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
     assert out["default"]["confidently_wrong_s"] == 0.0
     assert out["default"]["position_rmse_converged_m"] < 0.15
     assert not out["off"]["converged"] or out["off"]["convergence_distance_m"] > 50.0
-    assert out["off"]["confidently_wrong_s"] > 5.0
+    assert out["off"]["confidently_wrong_s"] > 2.0

@@ -441,11 +441,15 @@ class FitConfig(_Model):
     # bound is 0 (the tracked place must fit at least as well as any far one): on the pseudo-sonar windows
     # (10 per log, 24-reading window) the time at level OK while more than 1 m off fell from 252 / 110 s
     # to 94 / 32 s in all, the share of the estimates within 0.5 m at level OK from 0.60 / 0.88 to
-    # 0.50 / 0.73. With a compass
-    # it is not used: in the simulated office (many alike rooms) even -0.2 cut that share from 0.75 to 0.51
-    # (docs/localizer.md has the table)
+    # 0.50 / 0.73. With a compass (monitor_margin_unsure) it holds over the first monitor_margin_track_m
+    # of each track only (None: all of it): a new lock proves itself against the far places, and an old one
+    # is not held to it (in the simulated office, whose rooms are alike, it cut the share of right
+    # estimates at level OK from 0.75 to 0.34 held over whole tracks). Seeds 1-10: kidnapping at level OK
+    # while more than 1 m off 20 s at most (67 s in all) -> 3.2 s (7.7 s); that share 0.82 -> 0.73 on
+    # paper_office, 0.81 -> 0.67 on kidnapping, 0.84 -> 0.75 on magnetic_disturbance (docs/localizer.md)
     monitor_margin_alpha: OpenProb = 0.3
-    monitor_margin_unsure: float | None = None
+    monitor_margin_unsure: float | None = 0.0
+    monitor_margin_track_m: PosFloat | None = 10.0
     monitor_margin_unsure_no_compass: float | None = 0.0
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40

@@ -194,6 +194,7 @@ class _Localizer:
         self.fit_monitor_only = False
         # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
         self.margin_bound: float | None = None
+        self.margin_track_m: float | None = None  # it holds over this much of a track's travel (None: all)
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -219,6 +220,7 @@ class _Localizer:
         self.mode = MODE_GLOBAL
         self.unique_count = 0
         self.travel_since_global_m = 0.0
+        self.track_travel_m = 0.0  # travel since the switch to tracking
         self.monitor = FeasibilityMonitor(
             ratio=cfg.gating.feasible_ratio,
             length=cfg.gating.feasible_mean_updates,
@@ -661,9 +663,15 @@ class _Localizer:
             return None
         if self.fitting():
             self.far_fit_score = math.exp(float(self.candidate_fit[j]))
-        elif self.margin_bound is not None:
+        elif self.margin_rule():
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
+
+    def margin_rule(self) -> bool:
+        """Whether the fit margin's level rule holds this update (fit.monitor_margin_*)."""
+        if self.margin_bound is None:
+            return False
+        return self.margin_track_m is None or self.track_travel_m < self.margin_track_m
 
     def _monitor_fit_margin(
         self, node_xy: np.ndarray, node_log_l: np.ndarray, xy: np.ndarray
@@ -770,6 +778,7 @@ class _Localizer:
             self.monitor.reset()
             self.fit_monitor.reset()
             self.fit_margin_ema = None
+            self.track_travel_m = 0.0
             self.score_tracked()  # this update's level is judged by the fit as well
             return True
         return False
@@ -935,8 +944,10 @@ class _Replay:
         monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser)
         first.fit_monitor_only = monitor and not self.fit_on
         if first.fit_monitor_only:
-            first.margin_bound = (fc.monitor_margin_unsure_no_compass if inputs.compass_t_ns.size == 0
-                                  else fc.monitor_margin_unsure)  # fmt: skip
+            if inputs.compass_t_ns.size == 0:
+                first.margin_bound = fc.monitor_margin_unsure_no_compass
+            else:
+                first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
@@ -1163,6 +1174,7 @@ class _Replay:
         theta_bar = loc.theta_hat + motion.dth  # eq. 7
         loc.theta_var += (oc.sigma_per_rad * abs(motion.dth)) ** 2 + (oc.sigma_per_m * motion.dist) ** 2
         loc.travel_since_global_m += motion.dist
+        loc.track_travel_m += motion.dist
         if self.fit_on:
             # with the fit, turning on the spot shows new walls as driving does (fit.turn_travel_m_per_rad)
             loc.travel_since_global_m += self.cfg.fit.turn_travel_m_per_rad * abs(motion.dth)
@@ -1462,9 +1474,10 @@ class _Replay:
         else:
             bound = cfg.fit.monitor_unsure_score
         unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
-        if loc.margin_bound is not None and mode == MODE_TRACKING:
+        if mode == MODE_TRACKING and loc.margin_rule():
             # sonar: OK only once the end points have fitted the tracked place at least as well as any far one
             m = loc.fit_margin_ema
+            assert loc.margin_bound is not None
             unsure = unsure or m is None or m < loc.margin_bound
         self.diag_level[k] = 1 if unsure else 0
         self.diag_mode.append(mode)
