@@ -678,16 +678,16 @@ class _Localizer:
     ) -> float | None:
         """fit.mode monitor: the mean log-likelihood per end point of the tracked pose's fit minus the best
         of the global step's ``fit.top_nodes`` nodes (each fitted) farther than
-        ``hypotheses.challenger_distance_m`` [nats per end point]; None without end points or far nodes."""
-        if self.fitter is None or self.beams is None or self.beams.ex.size < MIN_FIT_BEAMS:
+        ``hypotheses.challenger_distance_m`` [nats per end point]; None without end points or far nodes.
+        The tracked pose's fit is this update's :attr:`fit_score` (:meth:`score_tracked`)."""
+        if self.fitter is None or self.beams is None or self.fit_score is None:
             return None
         top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
         r = self.fitter.fit(self.beams, node_xy[top])
         far = np.hypot(r.xy[:, 0] - xy[0], r.xy[:, 1] - xy[1]) > self.cfg.hypotheses.challenger_distance_m
         if not far.any():
             return None
-        own = float(self.fitter.fit(self.beams, xy[None, :], tracking=True).mean_loglik[0])
-        return own - float(r.mean_loglik[far].max())
+        return math.log(self.fit_score) - float(r.mean_loglik[far].max())
 
     def _track_failed(
         self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float, have_data: bool
