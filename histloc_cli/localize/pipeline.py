@@ -628,7 +628,7 @@ class _Localizer:
         if g.challenge_every <= 0 or self.challenge_count % g.challenge_every or len(self.hyps) != 1:
             return
         self.fit_margin = None
-        margin = self._track_margin(hx, hy)
+        margin = self._track_margin(hx, hy, fit_margin=self.margin_rule())
         if self.fit_margin is not None:
             a = self.cfg.fit.monitor_margin_alpha
             prev_fit = self.fit_margin_ema
@@ -645,9 +645,10 @@ class _Localizer:
             self.n_challenge_exits += 1
             self.enter_global()
 
-    def _track_margin(self, hx: np.ndarray, hy: np.ndarray) -> float | None:
+    def _track_margin(self, hx: np.ndarray, hy: np.ndarray, *, fit_margin: bool = False) -> float | None:
         """The tracked position's eq. 2 log-likelihood minus that of the best node of a fresh global step
-        farther than ``challenger_distance_m`` [nats]; None when nothing is to compare."""
+        farther than ``challenger_distance_m`` [nats]; None when nothing is to compare. With ``fit_margin``
+        (a challenge under the fit margin's level rule) also sets :attr:`fit_margin` from the same step."""
         xp, P = self.hyps.state.combined()
         m = self.match_in_window(hx, hy, xp[0], P[0] + self.R)
         if m is None:
@@ -663,7 +664,7 @@ class _Localizer:
             return None
         if self.fitting():
             self.far_fit_score = math.exp(float(self.candidate_fit[j]))
-        elif self.margin_rule():
+        elif fit_margin:
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
 
