@@ -16,6 +16,7 @@ Usage (from the repository root)::
 * ``rank``: with the true heading, how often the node nearest the truth scores best among all nodes
   farther than 2 m (eq. 1-2 over the whole map, every 40th update).
 * ``structure``: every 2 s, the error of the structural heading candidate nearest the truth (modulo 180°).
+* ``drift``: the raw odometry's systematic heading error per metre, per radian turned and per second.
 * ``margin``: the tracking challenger's smoothed margin (gating.challenge_*) at the true pose and at
   poses ``--offset`` metres off.
 
@@ -265,9 +266,31 @@ def run_structure(args: argparse.Namespace) -> None:
               f"{np.percentile(v, 90):.1f} deg (signed median {signed:+.1f})")
 
 
+def run_drift(args: argparse.Namespace) -> None:
+    """The raw odometry's systematic heading error against the corrected poses: least squares over 1 s steps
+    of (true turn - odometry turn) on distance, |turn|, turn and time, over the whole log and its quarters."""
+    path = imported(args.dataset, sonar=args.sonar)
+    gt_t, gt = truth_of(path)
+    inp = read_inputs(path, config_of("base:")[1])
+    t = np.arange(int(gt_t[0]), int(gt_t[-1]), 1_000_000_000, dtype=np.int64)
+    ox, oy = (np.interp(t, inp.odom_t_ns, inp.odom_pose[:, i]) for i in (0, 1))
+    oyaw = np.interp(t, inp.odom_t_ns, np.unwrap(inp.odom_pose[:, 2]))
+    err = np.diff(np.interp(t, gt_t, np.unwrap(gt[:, 2]))) - np.diff(oyaw)
+    dth = np.diff(oyaw)
+    a = np.column_stack([np.hypot(np.diff(ox), np.diff(oy)), np.abs(dth), dth, np.ones_like(dth)])
+    n = err.size
+    parts = [("whole log", slice(0, n))] + [(f"quarter {q + 1}", slice(q * n // 4, (q + 1) * n // 4))
+                                            for q in range(4)]  # fmt: skip
+    for label, part in parts:
+        coef, *_ = np.linalg.lstsq(a[part], err[part], rcond=None)
+        c = np.degrees(coef)
+        print(f"{args.dataset} {label}: {c[0]:+.2f} deg/m, {c[1]:+.2f} deg per |rad|, {c[2]:+.2f} deg/rad, "
+              f"{c[3]:+.2f} deg/s (true minus odometry turn)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure"])
+    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure", "drift"])
     ap.add_argument("--dataset", choices=sorted(DATASETS), default="intel")
     ap.add_argument("--sonar", action="store_true", help="the pseudo-sonar import (8 front sonars)")
     ap.add_argument("--true-heading", action="store_true", help="feed the true heading as a compass")
@@ -278,7 +301,8 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=40, help="rank / margin: every N-th update")
     ap.add_argument("--offset", type=float, nargs="*", default=[0.0, 1.0, 2.0, 5.0])
     args = ap.parse_args()
-    runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure}
+    runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure,
+            "drift": run_drift}
     runs[args.analysis](args)
 
 

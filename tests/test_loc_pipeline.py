@@ -338,12 +338,59 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "compass_bias.yaml"), seed=3)
     out = {}
-    for name, text in (("default", "{}"), ("off", "orientation: {distrust_travel_m: null}")):
+    # the learnt odometry drift (orientation.drift_*) hides the failure on this seed: the rule is tested
+    # without it, and the defaults as a whole must hold as well
+    for name, text in (("defaults", "{}"), ("default", "orientation: {drift_travel_m: null}"),
+                       ("off", "orientation: {drift_travel_m: null, distrust_travel_m: null}")):  # fmt: skip
         loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
                               record_timing=False)  # fmt: skip
         out[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
-    assert out["default"]["converged"] and out["default"]["convergence_distance_m"] < 15.0
-    assert out["default"]["confidently_wrong_s"] == 0.0
-    assert out["default"]["position_rmse_converged_m"] < 0.15
+    for name in ("defaults", "default"):
+        assert out[name]["converged"] and out[name]["convergence_distance_m"] < 15.0
+        assert out[name]["confidently_wrong_s"] == 0.0
+        assert out[name]["position_rmse_converged_m"] < 0.15
     assert not out["off"]["converged"] or out["off"]["convergence_distance_m"] > 50.0
     assert out["off"]["confidently_wrong_s"] > 2.0
+
+
+def _odometry_drift_deg_per_m(run: SimulationRecord) -> float:
+    """The odometry's heading drift per metre against the truth: least squares over 1 s steps of
+    (true turn - odometry turn) on (distance, odometry turn) (the second term absorbs the wheelbase error)."""
+    t = np.arange(int(run.gt_t_ns[0]), int(run.gt_t_ns[-1]), 1_000_000_000)
+    ox, oy = (np.interp(t, run.odom_t_ns, run.odom_pose[:, i]) for i in (0, 1))
+    oyaw = np.interp(t, run.odom_t_ns, np.unwrap(run.odom_pose[:, 2]))
+    gyaw = np.interp(t, run.gt_t_ns, np.unwrap(run.gt_pose[:, 2]))
+    dist, dth = np.hypot(np.diff(ox), np.diff(oy)), np.diff(oyaw)
+    coef, *_ = np.linalg.lstsq(np.column_stack([dist, dth]), np.diff(gyaw) - dth, rcond=None)
+    return float(np.degrees(coef[0]))
+
+
+def test_raw_odometry_drift_is_learnt() -> None:
+    """scenarios/paper_office_raw_odometry.yaml, seed 1: uncalibrated wheels make the odometry heading drift
+    about 1.7 deg per metre. The drift learnt (orientation.drift_*) comes out near the true one (measured
+    1.49 against 1.68 deg/m), the lock is held from the start and the track is never more than 1 m off; with
+    eq. 7 alone (drift off) the heading runs away from the OVT's gentle correction (K = 0.95) and the run
+    fails (measured: never converges, 75 % of the time more than 1 m off, 101 deg heading RMSE)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_raw_odometry.yaml"), seed=1)
+    true_drift = _odometry_drift_deg_per_m(run)
+    assert 1.2 < abs(true_drift) < 2.5  # the scenario is what it says
+    out, learnt = {}, {}
+    for name, text in (("default", "{}"), ("off", "orientation: {drift_travel_m: null}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        out[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+        learnt[name] = loc.metadata.get("odometry_drift_deg_per_m")
+    assert learnt["off"] is None
+    assert learnt["default"] is not None
+    assert abs(float(learnt["default"]) - true_drift) < 0.4 * abs(true_drift)
+    assert out["default"]["converged"]
+    assert out["default"]["held_lock_distance_m"] < 15.0
+    assert out["default"]["fraction_over_1m_after_lock"] < 0.02
+    assert out["default"]["position_rmse_converged_m"] < 0.15
+    assert out["default"]["confidently_wrong_s"] == 0.0
+    assert not out["off"]["converged"] and out["off"]["fraction_over_1m_after_lock"] > 0.5
+    assert out["off"]["orientation_rmse_deg"] > 3.0 * out["default"]["orientation_rmse_deg"]

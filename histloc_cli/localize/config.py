@@ -320,6 +320,23 @@ class OrientationConfig(_Model):
     # agrees again neither re-initialization above uses it (scenarios/compass_bias.yaml). None = off.
     distrust_travel_m: PosFloat | None = 3.0
     rebuild_grid_deg: NonNegFloat = 0.5  # rebuild the local grid with theta_hat when it moved this much
+    # Odometry's systematic heading drift per metre of travel (unequal wheel diameters: a real log's raw
+    # odometry drifts 1-3 deg/m, `bench/sweep_recorded.py drift`), learnt and added to eq. 7 (None: off, the
+    # paper's eq. 7). Each heading correction (theta_hat after eq. 8 minus eq. 7's prediction) moves the
+    # drift by correction / L, an integral term: a constant drift leaves no steady heading error (with eq. 8's
+    # K = 0.95 alone the heading lags drift x K / (1 - K), 19 updates' worth: 5-6 deg on the Intel sonar
+    # windows even with the true heading as the compass). L starts at drift_travel_m and grows with the
+    # travel learnt from up to drift_travel_max_m (None: fixed), so the estimate settles to a long average.
+    # Learnt only from a track at level OK (the update before) and, with drift_from_compass, from an
+    # accepted compass while searching; from updates that travel at least drift_min_step_m and correct by
+    # at most drift_max_correction_deg (not a re-initialization); bounded by drift_max_deg_per_m.
+    # docs/localizer.md "Odometry drift" has the measurements behind the defaults.
+    drift_travel_m: PosFloat | None = 10.0
+    drift_travel_max_m: PosFloat | None = 50.0
+    drift_from_compass: bool = True
+    drift_min_step_m: NonNegFloat = 0.02
+    drift_max_correction_deg: PosFloat = 5.0
+    drift_max_deg_per_m: NonNegFloat = 5.0
     # orientation uncertainty (for the output covariance): odometry drift and the spread of Theta_M
     sigma_per_rad: NonNegFloat = 0.03  # std of the heading increment per radian turned
     sigma_per_m: NonNegFloat = 0.005  # std [rad] per metre travelled
@@ -451,6 +468,11 @@ class FitConfig(_Model):
     monitor_margin_unsure: float | None = 0.0
     monitor_margin_track_m: PosFloat | None = 10.0
     monitor_margin_unsure_no_compass: float | None = 0.0
+    # fit.mode monitor: while tracking, the tracked pose's fitted rotation is Theta_M of eq. 8 with this K
+    # where its fit is at least monitor_hold_score (1: the heading is not corrected by the fit); with and
+    # without a compass
+    monitor_k_heading: Annotated[float, Field(gt=0, le=1)] = 1.0
+    monitor_k_heading_no_compass: Annotated[float, Field(gt=0, le=1)] = 1.0
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40
     # search box around a hypothesis while searching globally, and the finer one while tracking

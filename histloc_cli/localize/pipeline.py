@@ -195,6 +195,8 @@ class _Localizer:
         # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
         self.margin_bound: float | None = None
         self.margin_track_m: float | None = None  # it holds over this much of a track's travel (None: all)
+        # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used)
+        self.monitor_k_heading = 1.0
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -447,6 +449,8 @@ class _Localizer:
         xy, _ = self.hyps.state.combined()
         r = self.fitter.fit(self.beams, xy, tracking=True)
         self.fit_score = math.exp(float(r.mean_loglik[0]))
+        if self.monitor_k_heading < 1.0 and self.fit_score >= self.cfg.fit.monitor_hold_score:
+            self.fit_rotation = float(r.rotation[0])
 
     def fit_update(self, log_l: np.ndarray | None) -> np.ndarray | None:
         """The 2-D fit around every hypothesis (``fit.*``): the fitted position is a Kalman update of its IMM,
@@ -947,8 +951,10 @@ class _Replay:
         if first.fit_monitor_only:
             if inputs.compass_t_ns.size == 0:
                 first.margin_bound = fc.monitor_margin_unsure_no_compass
+                first.monitor_k_heading = fc.monitor_k_heading_no_compass
             else:
                 first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
+                first.monitor_k_heading = fc.monitor_k_heading
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
@@ -989,6 +995,8 @@ class _Replay:
         self.first_tracking_update = -1
         self.n_total = 0
         self.n_compass_gated = 0  # heading_source auto: updates whose compass reading failed the gate
+        self.drift_rad_per_m = 0.0  # odometry's heading drift per metre, learnt while tracking (drift_*)
+        self.drift_learnt_m = 0.0  # the travel it was learnt over
         self.n_structure = 0  # updates with a structural heading reading
         self.n_spawns = 0  # times heading hypotheses were made
         self.max_branches = 1
@@ -1171,8 +1179,10 @@ class _Replay:
         (eq. 3-8), the position (eq. 1-2, IMM, soft gating, hypotheses) and the uniqueness test."""
         lg, oc = self.cfg.local_grid, self.cfg.orientation
         odo = self.odo_upd[k]
-        u = _rot(loc.theta_hat + 0.5 * motion.dth, motion.dp)
-        theta_bar = loc.theta_hat + motion.dth  # eq. 7
+        dth = motion.dth + self.drift_rad_per_m * motion.dist  # the odometry turn, its learnt drift added
+        u = _rot(loc.theta_hat + 0.5 * dth, motion.dp)
+        theta_bar = loc.theta_hat + dth  # eq. 7
+        theta_pred = theta_bar
         loc.theta_var += (oc.sigma_per_rad * abs(motion.dth)) ** 2 + (oc.sigma_per_m * motion.dist) ** 2
         loc.travel_since_global_m += motion.dist
         loc.track_travel_m += motion.dist
@@ -1247,9 +1257,17 @@ class _Replay:
         loc.position_update(hx, hy, u, motion.dist, have_data)
         if was == MODE_TRACKING and loc.mode == MODE_TRACKING and loc.fit_rotation is not None:
             # the fitted rotation is Theta_M of eq. 8 (Theta_M = theta_hat + rotation)
-            kf = self.cfg.fit.k_heading
+            kf = self.cfg.fit.k_heading if self.fit_on else loc.monitor_k_heading
             loc.theta_hat = _wrap(loc.theta_hat + (1.0 - kf) * loc.fit_rotation)
             loc.theta_var = kf**2 * loc.theta_var + (1 - kf) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
+        sure_track = (was == MODE_TRACKING and loc.mode == MODE_TRACKING and k > 0
+                      and self.diag_level[k - 1] == 0)  # fmt: skip
+        # searching globally, an accepted compass is an absolute heading measurement of its own
+        compass_search = (self.cfg.orientation.drift_from_compass and was == MODE_GLOBAL and compass_ok
+                          and self.structure is None and not loc.compass_distrusted)  # fmt: skip
+        if len(self.branches) == 1 and (sure_track or compass_search):
+            # only from a track the localizer is sure of (level OK the update before), or from the compass
+            self.learn_drift(_wrap(loc.theta_hat - theta_pred), motion.dist)
         if placed is not None and len(self.branches) > 1:
             loc.last_log_mass = self.heading_evidence(loc, k, placed)
         if have_data and was == MODE_TRACKING and loc.mode == MODE_TRACKING:
@@ -1259,6 +1277,22 @@ class _Replay:
         if have_data:
             loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
         return seen
+
+    def learn_drift(self, correction_rad: float, dist_m: float) -> None:
+        """A tracked update's heading correction (after eq. 8, minus eq. 7's prediction) moves the learnt
+        odometry drift per metre by correction / ``orientation.drift_travel_m`` (an integral term: a constant
+        drift leaves no steady heading error)."""
+        oc = self.cfg.orientation
+        if oc.drift_travel_m is None or dist_m < oc.drift_min_step_m:
+            return
+        if abs(correction_rad) > math.radians(oc.drift_max_correction_deg):
+            return
+        bound = math.radians(oc.drift_max_deg_per_m)
+        scale = oc.drift_travel_m
+        if oc.drift_travel_max_m is not None:
+            scale = min(max(oc.drift_travel_max_m, scale), scale + self.drift_learnt_m)
+        self.drift_learnt_m += dist_m
+        self.drift_rad_per_m = min(bound, max(-bound, self.drift_rad_per_m + correction_rad / scale))
 
     def heading_evidence(self, loc: _Localizer, k: int, placed: np.ndarray) -> float | None:
         """log sum_j P(h_j) p(z | h_j, theta): the window's echo end points (placed along this heading
@@ -1517,6 +1551,9 @@ class _Replay:
             # the 2-D fit as resolved from fit.mode for this log: on, monitor or off
             "fit": "on" if self.fit_on else ("monitor" if self.branches[0].fit_monitor_only else "off"),
         }
+        if oc.drift_travel_m is not None:
+            # the odometry heading drift learnt by the end (orientation.drift_*), added to eq. 7
+            meta["odometry_drift_deg_per_m"] = f"{math.degrees(self.drift_rad_per_m):.4f}"
         if self.structure is not None:
             meta["heading_source"] = "structure"
             meta["structure_readings"] = str(self.n_structure)
