@@ -39,3 +39,12 @@ noise:
   odometry:
     actual: {ed: 1.01, eb: 1.03}
     calibration: {ed: 1.0, eb: 1.0}   # the nominal wheels: nothing calibrated
+expect:
+  # What the learnt odometry drift reaches (seeds 7-16: converged 9/10, held lock within 1.4 m in every
+  # seed, RMSE after convergence 0.11-0.15 m, never at level OK while more than 1 m off); without it
+  # (orientation.drift_travel_m: null) no seed converges. The paper_office goals (within 15 m in >= 98 %)
+  # are not met here: three seeds lose the track once and converge only after 42 m.
+  histloc.converged_rate: {min: 0.8}
+  histloc.held_lock_distance_m: {max: 5.0}
+  histloc.position_rmse_converged_m.max: {max: 0.2}
+  histloc.confidently_wrong_s: {max: 2.0}

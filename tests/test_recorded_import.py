@@ -422,7 +422,10 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     out = {}
     variants = (("default", "{}"), ("strict", "fit: {unsure_score: 1.0}"), ("off", "fit: {mode: 'off'}"))
     for name, text in variants:
-        cfg = parse_localizer_config(text)
+        # the odometry drift is learnt at level OK only (orientation.drift_*): without it the level rule
+        # must change no estimate
+        nodrift = "orientation: {drift_travel_m: null}"
+        cfg = parse_localizer_config(nodrift if text == "{}" else f"{nodrift}\n{text}")
         with pytest.warns(UserWarning, match="no compass"):
             out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
     assert out["default"].metadata["fit"] == "on" and out["off"].metadata["fit"] == "off"
@@ -449,7 +452,10 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     out = {}
     key = "fit: {monitor_margin_unsure_no_compass: "
     for name, text in (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}")):
-        cfg = parse_localizer_config(text)
+        # without the odometry drift, learnt at level OK only (orientation.drift_*), the rule changes no
+        # estimate
+        nodrift = "orientation: {drift_travel_m: null}"
+        cfg = parse_localizer_config(nodrift if text == "{}" else f"{nodrift}\n{text}")
         with pytest.warns(UserWarning, match="no compass"):
             out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
     assert out["default"].metadata["fit"] == "monitor"
