@@ -7,9 +7,9 @@ name: paper_office_raw_odometry
 description: >-
   The paper_office route with the raw odometry of an uncalibrated robot: its wheels' diameters differ
   by 1 % and its wheelbase is 3 % wider than the nominal one the odometry assumes, so the odometry
-  heading drifts about 1.7 deg per metre driven and counts 3 % more turning than the robot turns, the order
-  of the raw odometry of the
-  recorded Intel and Freiburg 079 logs (docs/localizer.md, "Odometry drift").
+  heading drifts about 1.7 deg per metre driven and counts 3 % more turning than the robot turns, the
+  order of the raw odometry of the recorded Intel and Freiburg 079 logs (docs/localizer.md, "Odometry
+  drift").
 map:
   file: ../data/paper_office.world
 seed: 7

@@ -469,3 +469,9 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     assert out["default"].diag_level[first] == 1
     for name in ("none", "strict"):
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
+    # fit.monitor_k_heading_no_compass (off by default): the tracked pose's fitted rotation turns the heading
+    cfg = parse_localizer_config("orientation: {drift_travel_m: null}\n"
+                                 "fit: {monitor_k_heading_no_compass: 0.85}")  # fmt: skip
+    with pytest.warns(UserWarning, match="no compass"):
+        turned = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    assert not np.array_equal(turned.pose[:, 2], out["default"].pose[:, 2])

@@ -1279,9 +1279,9 @@ class _Replay:
         return seen
 
     def learn_drift(self, correction_rad: float, dist_m: float) -> None:
-        """A tracked update's heading correction (after eq. 8, minus eq. 7's prediction) moves the learnt
-        odometry drift per metre by correction / ``orientation.drift_travel_m`` (an integral term: a constant
-        drift leaves no steady heading error)."""
+        """An update's heading correction (after eq. 8, minus eq. 7's prediction) moves the learnt odometry
+        drift per metre by correction / L (an integral term: a constant drift leaves no steady heading error);
+        L is ``orientation.drift_travel_m`` plus the travel learnt so far, at most ``drift_travel_max_m``."""
         oc = self.cfg.orientation
         if oc.drift_travel_m is None or dist_m < oc.drift_min_step_m:
             return
