@@ -41,6 +41,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from histloc_cli.evaluate.baselines import odometry_heading_drift  # noqa: E402
 from histloc_cli.evaluate.metrics import held_lock_index  # noqa: E402
 from histloc_cli.localize import LocalizerConfig, localize_inputs  # noqa: E402
 from histloc_cli.localize.hybrid_map import build_hybrid_map  # noqa: E402
@@ -272,20 +273,12 @@ def run_drift(args: argparse.Namespace) -> None:
     path = imported(args.dataset, sonar=args.sonar)
     gt_t, gt = truth_of(path)
     inp = read_inputs(path, config_of("base:")[1])
-    t = np.arange(int(gt_t[0]), int(gt_t[-1]), 1_000_000_000, dtype=np.int64)
-    ox, oy = (np.interp(t, inp.odom_t_ns, inp.odom_pose[:, i]) for i in (0, 1))
-    oyaw = np.interp(t, inp.odom_t_ns, np.unwrap(inp.odom_pose[:, 2]))
-    err = np.diff(np.interp(t, gt_t, np.unwrap(gt[:, 2]))) - np.diff(oyaw)
-    dth = np.diff(oyaw)
-    a = np.column_stack([np.hypot(np.diff(ox), np.diff(oy)), np.abs(dth), dth, np.ones_like(dth)])
-    n = err.size
-    parts = [("whole log", slice(0, n))] + [(f"quarter {q + 1}", slice(q * n // 4, (q + 1) * n // 4))
-                                            for q in range(4)]  # fmt: skip
-    for label, part in parts:
-        coef, *_ = np.linalg.lstsq(a[part], err[part], rcond=None)
-        c = np.degrees(coef)
-        print(f"{args.dataset} {label}: {c[0]:+.2f} deg/m, {c[1]:+.2f} deg per |rad|, {c[2]:+.2f} deg/rad, "
-              f"{c[3]:+.2f} deg/s (true minus odometry turn)")
+    whole = odometry_heading_drift(inp.odom_t_ns, inp.odom_pose, gt_t, gt)
+    quarters = odometry_heading_drift(inp.odom_t_ns, inp.odom_pose, gt_t, gt, parts=4)
+    labels = ["whole log"] + [f"quarter {q + 1}" for q in range(4)]
+    for label, c in zip(labels, whole + quarters, strict=True):
+        print(f"{args.dataset} {label}: {c['per_m']:+.2f} deg/m, {c['per_abs_rad']:+.2f} deg per |rad|, "
+              f"{c['per_rad']:+.2f} deg/rad, {c['per_s']:+.2f} deg/s (true minus odometry turn)")
 
 
 def main() -> None:

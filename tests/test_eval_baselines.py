@@ -9,7 +9,7 @@ import eval_fixtures as fx
 import numpy as np
 import pytest
 
-from histloc_cli.evaluate.baselines import anchored_baselines
+from histloc_cli.evaluate.baselines import anchored_baselines, odometry_heading_drift
 from histloc_cli.evaluate.sync import GroundTruth, wrap_angle_rad
 
 
@@ -53,3 +53,29 @@ def test_baselines_start_at_the_true_start_pose() -> None:
     # the fixture's odometry has a 2 % yaw-rate error, so it drifts away from the truth as it goes
     end = gt.at(t[-1:])[0][0]
     assert math.hypot(odom[-1, 0] - end[0], odom[-1, 1] - end[1]) > 0.05
+
+
+def test_odometry_heading_drift_recovers_known_terms() -> None:
+    """Odometry built from a truth path with a known heading error per metre, per radian and per second:
+    the fit gives those terms back, over the whole path and per part."""
+    rng = np.random.default_rng(4)
+    dt = 0.1
+    n = 6000
+    v = 0.4 + 0.1 * np.sin(np.arange(n) * 0.01)
+    w = 0.5 * np.sin(np.arange(n) * 0.003) + 0.05 * rng.standard_normal(n)
+    true_yaw = np.concatenate([[0.0], np.cumsum(w * dt)])
+    ds = np.concatenate([[0.0], v * dt])
+    per_m, per_rad, per_s = math.radians(1.5), math.radians(-2.0), math.radians(0.3)
+    # true turn = odometry turn + per_m ds + per_rad dth_odo + per_s dt  ->  dth_odo from the true turn
+    dth_odo = (np.diff(true_yaw) - per_m * ds[1:] - per_s * dt) / (1.0 + per_rad)
+    odo_yaw = np.concatenate([[0.3], 0.3 + np.cumsum(dth_odo)])
+    ox = np.cumsum(ds * np.cos(odo_yaw))
+    oy = np.cumsum(ds * np.sin(odo_yaw))
+    t = (np.arange(n + 1) * dt * 1e9).astype(np.int64)
+    gt = np.column_stack([np.zeros(n + 1), np.zeros(n + 1), true_yaw])  # only the truth's yaw is used
+    odom = np.column_stack([ox, oy, odo_yaw])
+    for fit in odometry_heading_drift(t, odom, t, gt) + odometry_heading_drift(t, odom, t, gt, parts=3):
+        assert fit["per_m"] == pytest.approx(1.5, abs=0.05)
+        assert fit["per_rad"] == pytest.approx(-2.0, abs=0.05)
+        assert fit["per_s"] == pytest.approx(0.3, abs=0.02)
+        assert fit["per_abs_rad"] == pytest.approx(0.0, abs=0.05)

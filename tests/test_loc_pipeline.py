@@ -353,30 +353,19 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
     assert out["off"]["confidently_wrong_s"] > 2.0
 
 
-def _odometry_drift_deg_per_m(run: SimulationRecord) -> float:
-    """The odometry's heading drift per metre against the truth: least squares over 1 s steps of
-    (true turn - odometry turn) on (distance, odometry turn) (the second term absorbs the wheelbase error)."""
-    t = np.arange(int(run.gt_t_ns[0]), int(run.gt_t_ns[-1]), 1_000_000_000)
-    ox, oy = (np.interp(t, run.odom_t_ns, run.odom_pose[:, i]) for i in (0, 1))
-    oyaw = np.interp(t, run.odom_t_ns, np.unwrap(run.odom_pose[:, 2]))
-    gyaw = np.interp(t, run.gt_t_ns, np.unwrap(run.gt_pose[:, 2]))
-    dist, dth = np.hypot(np.diff(ox), np.diff(oy)), np.diff(oyaw)
-    coef, *_ = np.linalg.lstsq(np.column_stack([dist, dth]), np.diff(gyaw) - dth, rcond=None)
-    return float(np.degrees(coef[0]))
-
-
 def test_raw_odometry_drift_is_learnt() -> None:
     """scenarios/paper_office_raw_odometry.yaml, seed 1: uncalibrated wheels make the odometry heading drift
     about 1.7 deg per metre. The drift learnt (orientation.drift_*) comes out near the true one (measured
     1.49 against 1.68 deg/m), the lock is held from the start and the track is never more than 1 m off; with
     eq. 7 alone (drift off) the heading runs away from the OVT's gentle correction (K = 0.95) and the run
     fails (measured: never converges, 75 % of the time more than 1 m off, 101 deg heading RMSE)."""
+    from histloc_cli.evaluate.baselines import odometry_heading_drift
     from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_raw_odometry.yaml"), seed=1)
-    true_drift = _odometry_drift_deg_per_m(run)
+    true_drift = odometry_heading_drift(run.odom_t_ns, run.odom_pose, run.gt_t_ns, run.gt_pose)[0]["per_m"]
     assert 1.2 < abs(true_drift) < 2.5  # the scenario is what it says
     out, learnt = {}, {}
     for name, text in (("default", "{}"), ("off", "orientation: {drift_travel_m: null}")):

@@ -79,3 +79,29 @@ def _compass_at(run: SimulationRecord, t_ns: np.ndarray) -> np.ndarray | None:
     base = int(tc[0])
     t_query = (t_ns - base).astype(np.float64)
     return np.asarray(np.interp(t_query, (tc - base).astype(np.float64), np.unwrap(hc)))
+
+
+#: The terms of :func:`odometry_heading_drift`, in its order (all [deg]).
+DRIFT_TERMS = ("per_m", "per_abs_rad", "per_rad", "per_s")
+
+
+def odometry_heading_drift(
+    odom_t_ns: np.ndarray, odom_pose: np.ndarray, gt_t_ns: np.ndarray, gt_pose: np.ndarray, *, parts: int = 1
+) -> list[dict[str, float]]:
+    """The odometry's systematic heading error against the truth: least squares over 1 s steps of (true turn
+    - odometry turn) on distance driven, |turn|, turn and time (:data:`DRIFT_TERMS`, degrees per metre, per
+    radian and per second), for the whole overlap cut into ``parts`` equal stretches of time."""
+    t = np.arange(int(max(gt_t_ns[0], odom_t_ns[0])), int(min(gt_t_ns[-1], odom_t_ns[-1])), 1_000_000_000,
+                  dtype=np.int64)  # fmt: skip
+    ox, oy = (np.interp(t, odom_t_ns, odom_pose[:, i]) for i in (0, 1))
+    oyaw = np.interp(t, odom_t_ns, np.unwrap(odom_pose[:, 2]))
+    dth = np.diff(oyaw)
+    err = np.diff(np.interp(t, gt_t_ns, np.unwrap(gt_pose[:, 2]))) - dth
+    a = np.column_stack([np.hypot(np.diff(ox), np.diff(oy)), np.abs(dth), dth, np.ones_like(dth)])
+    n = err.size
+    out = []
+    for q in range(parts):
+        part = slice(q * n // parts, (q + 1) * n // parts)
+        coef, *_ = np.linalg.lstsq(a[part], err[part], rcond=None)
+        out.append(dict(zip(DRIFT_TERMS, np.degrees(coef).tolist(), strict=True)))
+    return out

@@ -468,10 +468,9 @@ class FitConfig(_Model):
     monitor_margin_unsure: float | None = 0.0
     monitor_margin_track_m: PosFloat | None = 10.0
     monitor_margin_unsure_no_compass: float | None = 0.0
-    # fit.mode monitor: while tracking, the tracked pose's fitted rotation is Theta_M of eq. 8 with this K
-    # where its fit is at least monitor_hold_score (1: the heading is not corrected by the fit); with and
-    # without a compass
-    monitor_k_heading: Annotated[float, Field(gt=0, le=1)] = 1.0
+    # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
+    # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar
+    # logs, hurts the simulated ones (docs/localizer.md "Odometry drift")
     monitor_k_heading_no_compass: Annotated[float, Field(gt=0, le=1)] = 1.0
     # the global step fits its top_nodes best nodes (eq. 1-2); new candidates and challengers come from them
     top_nodes: Annotated[int, Field(ge=1, le=10000)] = 40

@@ -195,7 +195,8 @@ class _Localizer:
         # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
         self.margin_bound: float | None = None
         self.margin_track_m: float | None = None  # it holds over this much of a track's travel (None: all)
-        # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used)
+        # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used;
+        # fit.monitor_k_heading_no_compass)
         self.monitor_k_heading = 1.0
         self._reset_state()
 
@@ -954,7 +955,6 @@ class _Replay:
                 first.monitor_k_heading = fc.monitor_k_heading_no_compass
             else:
                 first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
-                first.monitor_k_heading = fc.monitor_k_heading
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
