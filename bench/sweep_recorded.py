@@ -17,6 +17,10 @@ Usage (from the repository root)::
   farther than 2 m (eq. 1-2 over the whole map, every 40th update).
 * ``structure``: every 2 s, the error of the structural heading candidate nearest the truth (modulo 180°).
 * ``drift``: the raw odometry's systematic heading error per metre, per radian turned and per second.
+* ``endpoints``: every ``--every``-th update, the window's echo end points placed along the true heading
+  at the true position and scored in the likelihood field for rotations of -15..+15 deg: where the summed
+  log-likelihood peaks and how the single updates' best rotations spread (the heading filter's evidence,
+  ``structure.filter``, without the tracking's errors). ``--log PATH`` takes any log with a truth instead.
 * ``margin``: the tracking challenger's smoothed margin (gating.challenge_*) at the true pose and at
   poses ``--offset`` metres off.
 
@@ -281,9 +285,61 @@ def run_drift(args: argparse.Namespace) -> None:
               f"{c['per_rad']:+.2f} deg/rad, {c['per_s']:+.2f} deg/s (true minus odometry turn)")
 
 
+def run_endpoints(args: argparse.Namespace) -> None:
+    from histloc_cli.evaluate.truth import load_run
+    from histloc_cli.localize.mcl.sensor import COMBINE_PRODUCT, likelihood_field_loglik
+
+    if args.log:
+        path = Path(args.log)
+        rec = load_run(path).record
+        gt_t, gt, label = rec.gt_t_ns, rec.gt_pose, path.name
+    else:
+        path = imported(args.dataset, sonar=args.sonar)
+        gt_t, gt = truth_of(path)
+        label = f"{args.dataset}{' sonar' if args.sonar else ''}"
+    _name, cfg = config_of(args.variant[0] if args.variant else "base:")
+    inp = read_inputs(path, cfg)
+    hmap = build_hybrid_map(inp.grid, cfg, range_max_m=inp.sonar_range_max_m)
+    replay = _Replay(inp, cfg, hmap)
+    if replay.structure is None:
+        raise SystemExit("endpoints needs a log without a compass (the structure's likelihood field)")
+    st, sc, g = replay.structure, cfg.structure, inp.grid
+    rot = np.radians(np.arange(-15.0, 15.001, 0.5))
+    total = np.zeros(rot.size)
+    best = []
+    for k in range(20, replay.n_upd, args.every):
+        t_k = replay.upd_t[k : k + 1]
+        if not replay.have_data_upd[k] or not gt_t[0] <= t_k[0] <= gt_t[-1]:
+            continue
+        tx, ty, tth = truth_at(t_k, gt_t, gt)[0]
+        _seen, placed, _ = replay.observe(k, float(tth))
+        lo, hi = int(replay.win_lo[k]), int(replay.win_hi[k])
+        echo = np.flatnonzero(replay.echo[lo:hi])
+        if echo.size < 5:
+            continue
+        poses = np.zeros((rot.size, 3))
+        poses[:, 0], poses[:, 1], poses[:, 2] = tx, ty, rot
+        out = np.empty(rot.size)
+        likelihood_field_loglik(poses, np.ascontiguousarray(placed[:, echo].T),
+                                np.ascontiguousarray(inp.reading_range_m[lo:hi][echo]),
+                                np.ascontiguousarray(replay.range_max[lo:hi][echo]), st.field, st.field_far,
+                                g.origin_x_m, g.origin_y_m, g.resolution_m, sc.evidence_z_hit,
+                                1.0 - sc.evidence_z_hit, COMBINE_PRODUCT, out)  # fmt: skip
+        out /= echo.size
+        total += out
+        best.append(math.degrees(rot[int(np.argmax(out))]))
+    b = np.array(best)
+    print(f"{label}: {b.size} updates; summed log-likelihood peaks at "
+          f"{math.degrees(rot[int(np.argmax(total))]):+.1f} deg; single updates' best rotation median "
+          f"{np.median(b):+.1f} deg, within 2 deg {np.mean(np.abs(b) <= 2):.2f}, within 5 deg "
+          f"{np.mean(np.abs(b) <= 5):.2f}, 10th / 90th percentile {np.percentile(b, 10):+.1f} / "
+          f"{np.percentile(b, 90):+.1f} deg")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure", "drift"])
+    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure", "drift", "endpoints"])
+    ap.add_argument("--log", help="endpoints: any log with a truth and no compass instead of --dataset")
     ap.add_argument("--dataset", choices=sorted(DATASETS), default="intel")
     ap.add_argument("--sonar", action="store_true", help="the pseudo-sonar import (8 front sonars)")
     ap.add_argument("--true-heading", action="store_true", help="feed the true heading as a compass")
@@ -295,7 +351,7 @@ def main() -> None:
     ap.add_argument("--offset", type=float, nargs="*", default=[0.0, 1.0, 2.0, 5.0])
     args = ap.parse_args()
     runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure,
-            "drift": run_drift}
+            "drift": run_drift, "endpoints": run_endpoints}
     runs[args.analysis](args)
 
 

@@ -379,6 +379,22 @@ class StructureConfig(_Model):
     # a compass, seeds 1-6 (bench/sweep_localize.py): K 0.7 converged 4/6 (RMSE after convergence median
     # 0.24 m), K 0.9 5/6 (0.17 m); gate 5 deg instead of 8: 2/6.
     k: OpenProb = 0.9
+    # while tracking, a histogram filter over the heading instead of eq. 8 (heading_filter.py): a belief over
+    # +-filter_half_deg around theta_bar, blurred each update by eq. 7's variance plus filter_process_deg,
+    # times three readings: the likelihood of the window's end points at the tracked position for every
+    # heading (filter_evidence_weight x their mean log-likelihood in the field the heading hypotheses are
+    # weighed in), every structural candidate (std filter_sigma_deg, weighted by its peak's strength) and
+    # the OVT's Theta_M (std filter_ovt_sigma_deg); the last two with the outlier floor filter_floor (None:
+    # not used). Pseudo-sonar, 40 windows per log, and paper_office_nocompass seeds 1-20: docs/localizer.md
+    # "Heading filter" (false: the paper's eq. 8 with k above)
+    filter: bool = True
+    filter_half_deg: Annotated[float, Field(ge=2, le=60)] = 20.0
+    filter_step_deg: Annotated[float, Field(ge=0.05, le=5)] = 0.5
+    filter_evidence_weight: PosFloat = 10.0
+    filter_process_deg: NonNegFloat = 0.3
+    filter_sigma_deg: PosFloat | None = 4.0
+    filter_ovt_sigma_deg: PosFloat | None = 4.0
+    filter_floor: OpenProb = 0.1
     # heading hypotheses: one per candidate heading while searching globally; their probabilities are
     # floored at this (a heading the structure offers is never dropped while the search goes on)
     branch_min_probability: OpenProb = 1e-3

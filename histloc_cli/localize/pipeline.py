@@ -39,6 +39,7 @@ from histloc_cli.localize.config import (
     TrackingReference,
 )
 from histloc_cli.localize.gating import FeasibilityMonitor, gate_half_cells, inside_gate
+from histloc_cli.localize.heading_filter import HeadingFilter
 from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
 from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
@@ -250,6 +251,7 @@ class _Localizer:
         self.refused_travel_m = 0.0
         self.compass_distrusted = False
         self.lost_track = False  # tracking dropped back to the global search in the last update
+        self.heading_filter: HeadingFilter | None = None  # structure.filter: the tracked heading's belief
         self.n_false_alarms = 0  # failed gates overruled by the exit challenger
         self.challenge_count = 0
         self.challenge_ema: float | None = None
@@ -1194,8 +1196,12 @@ class _Replay:
         reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
         if compass is not None and self.structure is None:
             self.judge_compass(loc, compass_ok, motion.dist)
+        hf = self.start_heading_filter(loc, motion)
         theta_used = reading if (compass_ok and reading is not None) else theta_bar
-        if self.structure is not None and compass_ok and reading is not None:
+        if hf is not None:
+            theta_used = theta_bar  # the structural candidates go into the filter, all of them
+            self.filter_structure(hf, offsets, theta_bar, odo)
+        elif self.structure is not None and compass_ok and reading is not None:
             # the structural heading is the measurement of eq. 8 (Theta_M := reading) in every mode
             theta_bar = orientation_update(reading, theta_bar, self.cfg.structure.k)
             theta_used = theta_bar
@@ -1226,12 +1232,21 @@ class _Replay:
                 theta_m = step_matching_orientation(
                     seen.polar, ref, theta_used, theta_bar, self.max_shift_sectors, oc.tie_tolerance
                 )
-                theta_hat = float(orientation_update(theta_m, theta_bar, oc.k))  # eq. 8
-                loc.theta_var = (oc.k**2 * loc.theta_var
-                                 + (1 - oc.k) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2)  # fmt: skip
+                if hf is not None:
+                    sc = self.cfg.structure
+                    if sc.filter_ovt_sigma_deg is not None:
+                        hf.add_headings(np.array([_wrap(theta_m - theta_bar)]), np.ones(1),
+                                        math.radians(sc.filter_ovt_sigma_deg), sc.filter_floor)  # fmt: skip
+                else:
+                    theta_hat = float(orientation_update(theta_m, theta_bar, oc.k))  # eq. 8
+                    loc.theta_var = (oc.k**2 * loc.theta_var
+                                     + (1 - oc.k) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2)  # fmt: skip
+            if hf is not None:
+                theta_hat = self.filter_estimate(loc, hf, k, theta_bar, placed, u)
             if oc.reference == PolarReference.previous:
                 loc.prev_polar = np.roll(seen.polar, -int(round(_wrap(theta_used - theta_hat) / self.alpha)))
-            if not compass_ok and abs(_wrap(theta_hat - theta_used)) >= math.radians(oc.rebuild_grid_deg):
+            rebuild = not compass_ok or hf is not None
+            if rebuild and abs(_wrap(theta_hat - theta_used)) >= math.radians(oc.rebuild_grid_deg):
                 # the grid again, along the corrected heading (the polar histogram is not needed again)
                 observe(self.sensor_odom[lo_k:hi_k], odo, theta_hat, self.rng_used[lo_k:hi_k],
                         self.half_angle[lo_k:hi_k], self.echo[lo_k:hi_k], self.grid_args, self.ovt_tables,
@@ -1277,6 +1292,77 @@ class _Replay:
         if have_data:
             loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
         return seen
+
+    def start_heading_filter(self, loc: _Localizer, motion: _Motion) -> HeadingFilter | None:
+        """``structure.filter``: the heading belief of a tracked heading hypothesis without a compass, begun
+        at the first tracked update around theta_hat (std from its variance), and its prediction (eq. 7's
+        variance, plus ``filter_process_deg``); None while searching globally (the belief is dropped), and
+        where the 2-D fit measures the heading itself (``fit.mode`` on: laser logs; the same accuracy on
+        their windows with the filter, 11-13 % slower)."""
+        sc, oc = self.cfg.structure, self.cfg.orientation
+        if self.structure is None or not sc.filter or self.fit_on:
+            return None
+        if loc.mode != MODE_TRACKING or not len(loc.hyps):
+            loc.heading_filter = None
+            return None
+        hf = loc.heading_filter
+        if hf is None:
+            hf = loc.heading_filter = HeadingFilter(sc.filter_half_deg, sc.filter_step_deg)
+            hf.start(math.sqrt(loc.theta_var))
+        var = ((oc.sigma_per_rad * motion.dth) ** 2 + (oc.sigma_per_m * motion.dist) ** 2
+               + math.radians(sc.filter_process_deg) ** 2)  # fmt: skip
+        hf.predict(math.sqrt(var))
+        return hf
+
+    def filter_structure(
+        self, hf: HeadingFilter, offsets: list[tuple[float, float]] | None, theta_bar: float, odo: np.ndarray
+    ) -> None:
+        """Every structural candidate heading (both halves of each correlation peak) as one reading of the
+        heading filter, weighted by its peak's strength."""
+        sc = self.cfg.structure
+        if not offsets or sc.filter_sigma_deg is None:
+            return
+        yaw = float(odo[2])
+        c = np.array([_wrap(yaw + d + half - theta_bar) for d, _ in offsets for half in (0.0, math.pi)])
+        s = np.array([st for _, st in offsets for _half in (0, 1)])
+        near = np.abs(c) <= math.radians(sc.filter_half_deg) + 3 * math.radians(sc.filter_sigma_deg)
+        if near.any():
+            hf.add_headings(c[near], s[near], math.radians(sc.filter_sigma_deg), sc.filter_floor)
+
+    def filter_estimate(
+        self, loc: _Localizer, hf: HeadingFilter, k: int, theta_bar: float, placed: np.ndarray | None,
+        u: np.ndarray,
+    ) -> float:
+        """The window's end points scored in the likelihood field at the tracked position (moved by this
+        update's odometry) for every offset of the filter, then the filter's estimate: theta_hat = theta_bar
+        + the belief's mean (its variance becomes theta_var), and the belief re-centred on it."""
+        st, sc = self.structure, self.cfg.structure
+        assert st is not None
+        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
+        echo = np.flatnonzero(self.echo[lo_k:hi_k]) if placed is not None else np.empty(0, dtype=np.int64)
+        if echo.size:
+            if echo.size > sc.evidence_beams:
+                echo = echo[(np.arange(sc.evidence_beams) * echo.size) // sc.evidence_beams]
+            assert placed is not None
+            beams = np.ascontiguousarray(placed[:, echo].T)
+            xy, _ = loc.hyps.state.combined()
+            best = int(np.argmax(loc.hyps.log_p))
+            poses = np.zeros((hf.offsets.size, 3))
+            poses[:, 0] = xy[best, 0] + u[0]
+            poses[:, 1] = xy[best, 1] + u[1]
+            poses[:, 2] = hf.offsets  # the placement is along theta_bar: yaw = the offset
+            out = np.empty(hf.offsets.size)
+            g = self.inputs.grid
+            ranges = np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo])
+            r_max = np.ascontiguousarray(self.range_max[lo_k:hi_k][echo])
+            likelihood_field_loglik(poses, beams, ranges, r_max, st.field, st.field_far, g.origin_x_m,
+                                    g.origin_y_m, g.resolution_m, sc.evidence_z_hit, 1.0 - sc.evidence_z_hit,
+                                    COMBINE_PRODUCT, out)  # fmt: skip
+            hf.add_log_likelihood(out * (sc.filter_evidence_weight / echo.size))
+        mean, var = hf.estimate()
+        hf.recentre(mean)
+        loc.theta_var = var
+        return theta_bar + mean
 
     def learn_drift(self, correction_rad: float, dist_m: float) -> None:
         """An update's heading correction (after eq. 8, minus eq. 7's prediction) moves the learnt odometry
@@ -1349,11 +1435,11 @@ class _Replay:
             return None, False
         yaw = float(odo[2])
         cands = [yaw + d + half for d, _ in offsets for half in (0.0, math.pi)]
+        sc = self.cfg.structure
+        gate = math.radians(sc.gate_deg if mode == MODE_TRACKING else sc.search_gate_deg)
         nearest = min(cands, key=lambda c: abs(_wrap(c - theta_bar)))
         reading = theta_bar + _wrap(nearest - theta_bar)
-        sc = self.cfg.structure
-        gate = sc.gate_deg if mode == MODE_TRACKING else sc.search_gate_deg
-        return reading, abs(reading - theta_bar) <= math.radians(gate)
+        return reading, abs(reading - theta_bar) <= gate
 
     def observe(self, k: int, heading: float) -> tuple[_Observation, np.ndarray, int]:
         """§2 and eq. 3-5: the local grid of update k's window along ``heading`` and its OVT polar histogram;
