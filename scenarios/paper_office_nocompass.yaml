@@ -36,10 +36,10 @@ goals:
   - {x_m: 14.5, y_m: 5.2}     # back in the hall, in front of the lift
 expect:
   # The issue's goal for this scenario is paper_office's (converged within 15 m in >= 98 % of seeds, RMSE
-  # after convergence <= 0.15 m); it is not met yet (README, "Real recorded logs and the two methods":
-  # within 15 m 0/10, RMSE 0.17 m). These bounds guard what is reached (seeds 7-16: converged 10/10, held
-  # lock within 2.9-12 m, RMSE after convergence 0.173 m median, 0.212 m max), so a change that makes it
-  # worse fails.
+  # after convergence <= 0.15 m); the first half is not met yet (README, "Real recorded logs and the two
+  # methods"). These bounds guard what is reached with the heading filter (structure.filter; seeds 7-16:
+  # converged 10/10, 7/10 within 15 m, held lock within 2.8-9.7 m, RMSE after convergence 0.12 m median,
+  # 0.22 m max), so a change that makes it worse fails.
   histloc.converged_rate: {min: 0.9}
   histloc.held_lock_distance_m: {max: 15.0}
-  histloc.position_rmse_converged_m.median: {max: 0.2}
+  histloc.position_rmse_converged_m.median: {max: 0.15}

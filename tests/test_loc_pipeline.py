@@ -383,3 +383,27 @@ def test_raw_odometry_drift_is_learnt() -> None:
     assert out["default"]["confidently_wrong_s"] == 0.0
     assert not out["off"]["converged"] and out["off"]["fraction_over_1m_after_lock"] > 0.5
     assert out["off"]["orientation_rmse_deg"] > 3.0 * out["default"]["orientation_rmse_deg"]
+
+
+def test_heading_filter_without_a_compass() -> None:
+    """scenarios/paper_office_nocompass.yaml, seed 33: with the heading filter (structure.filter) the
+    tracked heading follows the end points' fit to the map instead of the structural reading nearest eq. 7's
+    prediction, and the run converges early (measured 4.7 m, RMSE after convergence 0.11 m, heading RMSE
+    after it 4.2 deg); with the paper's eq. 8 instead it is thrown off again and converges only after 77 m
+    (0.20 m, 6.4 deg)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=33)
+    out = {}
+    for name, text in (("filter", "{}"), ("eq8", "structure: {filter: false}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        out[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+    f, e = out["filter"], out["eq8"]
+    assert f["converged"] and f["convergence_distance_m"] < 15.0
+    assert f["position_rmse_converged_m"] < 0.15
+    assert f["confidently_wrong_s"] == 0.0
+    assert not e["converged"] or e["convergence_distance_m"] > 30.0
+    assert f["orientation_rmse_deg"] < e["orientation_rmse_deg"]
