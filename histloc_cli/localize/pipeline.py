@@ -1336,29 +1336,16 @@ class _Replay:
         """The window's end points scored in the likelihood field at the tracked position (moved by this
         update's odometry) for every offset of the filter, then the filter's estimate: theta_hat = theta_bar
         + the belief's mean (its variance becomes theta_var), and the belief re-centred on it."""
-        st, sc = self.structure, self.cfg.structure
-        assert st is not None
-        lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
-        echo = np.flatnonzero(self.echo[lo_k:hi_k]) if placed is not None else np.empty(0, dtype=np.int64)
-        if echo.size:
-            if echo.size > sc.evidence_beams:
-                echo = echo[(np.arange(sc.evidence_beams) * echo.size) // sc.evidence_beams]
-            assert placed is not None
-            beams = np.ascontiguousarray(placed[:, echo].T)
+        if placed is not None:
             xy, _ = loc.hyps.state.combined()
             best = int(np.argmax(loc.hyps.log_p))
             poses = np.zeros((hf.offsets.size, 3))
             poses[:, 0] = xy[best, 0] + u[0]
             poses[:, 1] = xy[best, 1] + u[1]
             poses[:, 2] = hf.offsets  # the placement is along theta_bar: yaw = the offset
-            out = np.empty(hf.offsets.size)
-            g = self.inputs.grid
-            ranges = np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo])
-            r_max = np.ascontiguousarray(self.range_max[lo_k:hi_k][echo])
-            likelihood_field_loglik(poses, beams, ranges, r_max, st.field, st.field_far, g.origin_x_m,
-                                    g.origin_y_m, g.resolution_m, sc.evidence_z_hit, 1.0 - sc.evidence_z_hit,
-                                    COMBINE_PRODUCT, out)  # fmt: skip
-            hf.add_log_likelihood(out * (sc.filter_evidence_weight / echo.size))
+            scored = self.echo_loglik(k, placed, poses)
+            if scored is not None:
+                hf.add_log_likelihood(scored[0] * (self.cfg.structure.filter_evidence_weight / scored[1]))
         mean, var = hf.estimate()
         hf.recentre(mean)
         loc.theta_var = var
@@ -1380,13 +1367,13 @@ class _Replay:
         self.drift_learnt_m += dist_m
         self.drift_rad_per_m = min(bound, max(-bound, self.drift_rad_per_m + correction_rad / scale))
 
-    def heading_evidence(self, loc: _Localizer, k: int, placed: np.ndarray) -> float | None:
-        """log sum_j P(h_j) p(z | h_j, theta): the window's echo end points (placed along this heading
-        hypothesis's theta, (3, K) from :meth:`observe`) scored in the map's likelihood field at each of its
-        hypotheses (``structure.evidence_*``); None without hypotheses or echoes."""
+    def echo_loglik(self, k: int, placed: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, int] | None:
+        """The log-likelihood of update k's echo end points (placed along a heading, (3, K) from
+        :meth:`observe`; at most ``structure.evidence_beams``, evenly thinned) in the map's likelihood field
+        at each of ``poses`` (N, 3: map position, and a rotation about the robot), and how many end points
+        it sums; None without echoes."""
         st, sc = self.structure, self.cfg.structure
-        if st is None or not len(loc.hyps):
-            return None
+        assert st is not None
         lo_k, hi_k = int(self.win_lo[k]), int(self.win_hi[k])
         echo = np.flatnonzero(self.echo[lo_k:hi_k])
         if echo.size == 0:
@@ -1394,17 +1381,28 @@ class _Replay:
         if echo.size > sc.evidence_beams:
             echo = echo[(np.arange(sc.evidence_beams) * echo.size) // sc.evidence_beams]
         beams = np.ascontiguousarray(placed[:, echo].T)
-        xy, _ = loc.hyps.state.combined()
-        poses = np.zeros((xy.shape[0], 3))
-        poses[:, :2] = xy  # the placement is map-aligned already: the pose's yaw is 0
-        out = np.empty(xy.shape[0])
+        out = np.empty(poses.shape[0])
         g = self.inputs.grid
         ranges = np.ascontiguousarray(self.inputs.reading_range_m[lo_k:hi_k][echo])
         likelihood_field_loglik(poses, beams, ranges,
                                 np.ascontiguousarray(self.range_max[lo_k:hi_k][echo]), st.field, st.field_far,
                                 g.origin_x_m, g.origin_y_m, g.resolution_m, sc.evidence_z_hit,
                                 1.0 - sc.evidence_z_hit, COMBINE_PRODUCT, out)  # fmt: skip
-        score = loc.hyps.log_p + out * (sc.evidence_weight / echo.size)
+        return out, int(echo.size)
+
+    def heading_evidence(self, loc: _Localizer, k: int, placed: np.ndarray) -> float | None:
+        """log sum_j P(h_j) p(z | h_j, theta): the window's echo end points (placed along this heading
+        hypothesis's theta, (3, K) from :meth:`observe`) scored in the map's likelihood field at each of its
+        hypotheses (``structure.evidence_*``); None without hypotheses or echoes."""
+        if self.structure is None or not len(loc.hyps):
+            return None
+        xy, _ = loc.hyps.state.combined()
+        poses = np.zeros((xy.shape[0], 3))
+        poses[:, :2] = xy  # the placement is map-aligned already: the pose's yaw is 0
+        scored = self.echo_loglik(k, placed, poses)
+        if scored is None:
+            return None
+        score = loc.hyps.log_p + scored[0] * (self.cfg.structure.evidence_weight / scored[1])
         top = float(score.max())
         return top + math.log(float(np.exp(score - top).sum()))
 
