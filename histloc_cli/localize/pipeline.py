@@ -123,6 +123,13 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _structural_headings(offsets: list[tuple[float, float]], yaw_odom: float) -> list[tuple[float, float]]:
+    """The candidate headings (frame map, not wrapped) that structural rotations odom -> map (rad, with
+    strength; :func:`structure.structural_offsets`) give at odometry yaw ``yaw_odom``: both halves of each
+    peak, with its strength, strongest first."""
+    return [(yaw_odom + d + half, st) for d, st in offsets for half in (0.0, math.pi)]
+
+
 def _largest_eigenvalue_2x2(c: np.ndarray) -> float:
     """Largest eigenvalue of a symmetric 2 x 2 matrix (closed form), floored at 0."""
     a, b, d = float(c[0, 0]), 0.5 * float(c[0, 1] + c[1, 0]), float(c[1, 1])
@@ -1107,7 +1114,7 @@ class _Replay:
         yaw_odom + delta (+ pi). At the start they replace the odometry-yaw guess; after a lost track the
         lost hypothesis stays (a false alarm keeps its place) and the others join it at equal weight."""
         yaw = float(self.odo_upd[k][2])
-        candidates = [_wrap(yaw + d + half) for d, _ in offsets for half in (0.0, math.pi)]
+        candidates = [_wrap(h) for h, _ in _structural_headings(offsets, yaw)]
         var = math.radians(self.cfg.structure.gate_deg) ** 2
         keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
         w0 = max((b.log_w for b in keep), default=0.0)
@@ -1196,7 +1203,7 @@ class _Replay:
         reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
         if compass is not None and self.structure is None:
             self.judge_compass(loc, compass_ok, motion.dist)
-        hf = self.start_heading_filter(loc, motion)
+        hf = self.predict_heading_filter(loc, motion)
         theta_used = reading if (compass_ok and reading is not None) else theta_bar
         if hf is not None:
             theta_used = theta_bar  # the structural candidates go into the filter, all of them
@@ -1293,7 +1300,7 @@ class _Replay:
             loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
         return seen
 
-    def start_heading_filter(self, loc: _Localizer, motion: _Motion) -> HeadingFilter | None:
+    def predict_heading_filter(self, loc: _Localizer, motion: _Motion) -> HeadingFilter | None:
         """``structure.filter``: the heading belief of a tracked heading hypothesis without a compass, begun
         at the first tracked update around theta_hat (std from its variance), and its prediction (eq. 7's
         variance, plus ``filter_process_deg``); None while searching globally (the belief is dropped), and
@@ -1323,8 +1330,9 @@ class _Replay:
         if not offsets or sc.filter_sigma_deg is None:
             return
         yaw = float(odo[2])
-        c = np.array([_wrap(yaw + d + half - theta_bar) for d, _ in offsets for half in (0.0, math.pi)])
-        s = np.array([st for _, st in offsets for _half in (0, 1)])
+        cands = _structural_headings(offsets, yaw)
+        c = np.array([_wrap(h - theta_bar) for h, _ in cands])
+        s = np.array([st for _, st in cands])
         near = np.abs(c) <= math.radians(sc.filter_half_deg) + 3 * math.radians(sc.filter_sigma_deg)
         if near.any():
             hf.add_headings(c[near], s[near], math.radians(sc.filter_sigma_deg), sc.filter_floor)
@@ -1432,7 +1440,7 @@ class _Replay:
         if not offsets:
             return None, False
         yaw = float(odo[2])
-        cands = [yaw + d + half for d, _ in offsets for half in (0.0, math.pi)]
+        cands = [h for h, _ in _structural_headings(offsets, yaw)]
         sc = self.cfg.structure
         gate = math.radians(sc.gate_deg if mode == MODE_TRACKING else sc.search_gate_deg)
         nearest = min(cands, key=lambda c: abs(_wrap(c - theta_bar)))
