@@ -407,3 +407,29 @@ def test_heading_filter_without_a_compass() -> None:
     assert f["confidently_wrong_s"] == 0.0
     assert not e["converged"] or e["convergence_distance_m"] > 30.0
     assert f["orientation_rmse_deg"] < e["orientation_rmse_deg"]
+
+
+def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
+    """scenarios/paper_office_nocompass.yaml, seed 10: the simulated sonar ring's end points fit the map
+    worse than the recorded logs' pseudo-sonars, so at missed histogram gates a correct track's fit score
+    sat just under fit.monitor_hold_score (0.18-0.20) and the track was sent back to the global search
+    four times at 0.08-0.15 m error. Held to 0.6 x the log's own reference (the median fit of its sure
+    tracks, about 0.26 here) instead, the track is kept (measured: no such drop)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=10)
+    drops, metrics = {}, {}
+    for name, text in (("reference", "{}"), ("absolute", "fit: {monitor_hold_ratio: null}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        err, _ = _errors(run, loc)
+        mode = np.array(loc.diag_mode)
+        left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
+        drops[name] = int(np.sum(err[left] < 0.5))  # correct tracks sent back to the global search
+        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+    assert drops["reference"] == 0 and drops["absolute"] >= 3
+    m = metrics["reference"]
+    assert m["converged"] and m["position_rmse_converged_m"] < 0.15
+    assert m["confidently_wrong_s"] == 0.0

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from histloc_cli.localize import imm
-from histloc_cli.localize.gating import FeasibilityMonitor, gate_half_cells, inside_gate
+from histloc_cli.localize.gating import FeasibilityMonitor, FitReference, gate_half_cells, inside_gate
 from histloc_cli.localize.histograms import best_shift, match_window, xy_histograms
 from histloc_cli.localize.hybrid_map import resample_occupancy
 from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
@@ -163,6 +164,17 @@ def test_gating() -> None:
         mon.record(0.5, True)
     assert mon.feasible(0.45) and not mon.feasible(0.3)
     assert not mon.record(0.3, False) and mon.record(0.3, False)
+
+
+def test_fit_reference_is_the_median_of_the_last_scores() -> None:
+    ref = FitReference(length=5)
+    assert ref.count == 0 and math.isnan(ref.median())
+    for s in (0.9, 0.1, 0.5):
+        ref.add(s)
+    assert ref.count == 3 and ref.median() == 0.5
+    for s in (0.2, 0.3, 0.25, 0.4, 0.35):  # the first three fall out of the window of 5
+        ref.add(s)
+    assert ref.count == 5 and ref.median() == pytest.approx(0.3)
 
 
 def test_resample_pools_occupied_first() -> None:

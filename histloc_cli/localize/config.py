@@ -465,6 +465,18 @@ class FitConfig(_Model):
     # below 0.15 8 % and 95 %; below 0.2 32 % and 98 % (docs/localizer.md has the trade-off per threshold)
     monitor_unsure_score: Prob = 0.15
     monitor_hold_score: Prob = 0.2
+    # ... lowered, once the log's reference exists (the median fit score of its last
+    # monitor_reference_updates tracked estimates at level OK, at least monitor_reference_min of them), to
+    # monitor_hold_ratio x the reference (None: monitor_hold_score throughout). The fit of a correct track
+    # depends on the sensor: at missed gates its 10th percentile is 0.17 on the simulated ring, 0.36 on the
+    # pseudo-sonars, against the reference 0.67-0.79 on both. The bound is never raised: wrong tracks on the
+    # pseudo-sonars reach 0.8 of theirs, and raising it there (0.6 x 0.45) put Freiburg 079 more than 1 m
+    # off after the lock 14.8 % of the time instead of 10.5 % (40 windows; docs/localizer.md "Fit reference")
+    monitor_hold_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.6
+    monitor_reference_updates: Annotated[int, Field(ge=1, le=100000)] = 1000
+    monitor_reference_min: Annotated[int, Field(ge=1, le=100000)] = 20
+    # the level is also WARN below monitor_unsure_ratio x the reference (None: the absolute bounds only)
+    monitor_unsure_ratio: Annotated[float, Field(gt=0, le=2)] | None = None
     # the level's bound on a sonar log without a compass, where the heading is the weak part: stricter
     monitor_unsure_score_no_compass: Prob = 0.2
     # fit.mode monitor, at each challenge (gating.challenge_every): the tracked pose's mean log-likelihood per

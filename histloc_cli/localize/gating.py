@@ -10,6 +10,7 @@ mean of the tracked hypothesis's accepted scores.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -67,3 +68,27 @@ class FeasibilityMonitor:
         else:
             self.fails += 1
         return self.fails >= self.fail_updates
+
+
+class FitReference:
+    """The fit score this log's sensor reaches on a sure track: the median of the last ``length`` fit
+    scores (geometric-mean likelihood per end point) of tracked estimates at level OK.
+
+    How well end points fit the map depends on the sensor (a sonar ring's cones, crosstalk and specular
+    misses against a laser's nearest ranges) more than on the place, so a bound on the score in absolute
+    terms, tuned on one sensor, misjudges another. The reference belongs to the log, not to a track or a
+    heading hypothesis: it survives lost tracks. ``count`` is the number of scores held."""
+
+    def __init__(self, *, length: int) -> None:
+        self.scores: deque[float] = deque(maxlen=length)
+
+    @property
+    def count(self) -> int:
+        return len(self.scores)
+
+    def add(self, score: float) -> None:
+        self.scores.append(score)
+
+    def median(self) -> float:
+        """The median of the scores held (``nan`` while there are none)."""
+        return float(np.median(np.fromiter(self.scores, dtype=np.float64))) if self.scores else math.nan

@@ -38,7 +38,7 @@ from histloc_cli.localize.config import (
     StructureMode,
     TrackingReference,
 )
-from histloc_cli.localize.gating import FeasibilityMonitor, gate_half_cells, inside_gate
+from histloc_cli.localize.gating import FeasibilityMonitor, FitReference, gate_half_cells, inside_gate
 from histloc_cli.localize.heading_filter import HeadingFilter
 from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
@@ -206,6 +206,8 @@ class _Localizer:
         # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used;
         # fit.monitor_k_heading_no_compass)
         self.monitor_k_heading = 1.0
+        # fit.mode monitor: the log's reference fit score on a sure track (shared by the heading hypotheses)
+        self.fit_reference: FitReference | None = None
         self._reset_state()
 
     def branch(self, theta_hat: float, theta_var: float, log_w: float) -> _Localizer:
@@ -459,8 +461,27 @@ class _Localizer:
         xy, _ = self.hyps.state.combined()
         r = self.fitter.fit(self.beams, xy, tracking=True)
         self.fit_score = math.exp(float(r.mean_loglik[0]))
-        if self.monitor_k_heading < 1.0 and self.fit_score >= self.cfg.fit.monitor_hold_score:
+        if self.monitor_k_heading < 1.0 and self.fit_score >= self.hold_bound():
             self.fit_rotation = float(r.rotation[0])
+
+    def hold_bound(self) -> float:
+        """fit.mode monitor: the tracked pose's fit score from which missed histogram gates are a false alarm:
+        ``fit.monitor_hold_score``, lowered to ``fit.monitor_hold_ratio`` x the log's reference
+        (:class:`FitReference`) once it holds ``fit.monitor_reference_min`` scores (a sensor whose sure
+        tracks fit the map worse is held to less; never to more)."""
+        fc, ref = self.cfg.fit, self.fit_reference
+        if fc.monitor_hold_ratio is None or ref is None or ref.count < fc.monitor_reference_min:
+            return fc.monitor_hold_score
+        return min(fc.monitor_hold_score, fc.monitor_hold_ratio * ref.median())
+
+    def unsure_reference_bound(self) -> float:
+        """fit.mode monitor: ``fit.monitor_unsure_ratio`` x the log's reference (:class:`FitReference`) once
+        it holds ``fit.monitor_reference_min`` scores; the level is WARN below it (or below the absolute
+        bound). 0 while it does not apply."""
+        fc, ref = self.cfg.fit, self.fit_reference
+        if fc.monitor_unsure_ratio is None or ref is None or ref.count < fc.monitor_reference_min:
+            return 0.0
+        return fc.monitor_unsure_ratio * ref.median()
 
     def fit_update(self, log_l: np.ndarray | None) -> np.ndarray | None:
         """The 2-D fit around every hypothesis (``fit.*``): the fitted position is a Kalman update of its IMM,
@@ -731,7 +752,7 @@ class _Localizer:
             # fit.mode monitor: the tracked pose's fit to the map still good (fit.monitor_unsure_score) says
             # the missed gates are a false alarm (a door, a room entered, people)
             self.score_tracked()
-            if self.fit_score is not None and self.fit_score >= self.cfg.fit.monitor_hold_score:
+            if self.fit_score is not None and self.fit_score >= self.hold_bound():
                 return True
         self.far_fit_score = None
         found = self._track_margin(hx, hy)
@@ -959,6 +980,7 @@ class _Replay:
         monitor = fc.mode == FitMode.monitor or (fc.mode == FitMode.auto and not laser)
         first.fit_monitor_only = monitor and not self.fit_on
         if first.fit_monitor_only:
+            first.fit_reference = FitReference(length=fc.monitor_reference_updates)
             if inputs.compass_t_ns.size == 0:
                 first.margin_bound = fc.monitor_margin_unsure_no_compass
                 first.monitor_k_heading = fc.monitor_k_heading_no_compass
@@ -990,6 +1012,7 @@ class _Replay:
         self.diag_maxp = np.zeros(n_upd)
         self.diag_cpu = np.zeros(n_upd)
         self.diag_level = np.zeros(n_upd, dtype=np.uint8)
+        self.sure_track = np.zeros(n_upd, dtype=np.bool_)  # level OK by all but fit.monitor_unsure_ratio
         self.diag_mode: list[str] = []
         self.belief_t: list[int] = []
         self.belief: list[np.ndarray] = []
@@ -1283,7 +1306,7 @@ class _Replay:
             loc.theta_hat = _wrap(loc.theta_hat + (1.0 - kf) * loc.fit_rotation)
             loc.theta_var = kf**2 * loc.theta_var + (1 - kf) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
         sure_track = (was == MODE_TRACKING and loc.mode == MODE_TRACKING and k > 0
-                      and self.diag_level[k - 1] == 0)  # fmt: skip
+                      and bool(self.sure_track[k - 1]))  # fmt: skip
         # searching globally, an accepted compass is an absolute heading measurement of its own
         compass_search = (self.cfg.orientation.drift_from_compass and was == MODE_GLOBAL and compass_ok
                           and self.structure is None and not loc.compass_distrusted)  # fmt: skip
@@ -1606,7 +1629,14 @@ class _Replay:
             m = loc.fit_margin_ema
             assert loc.margin_bound is not None
             unsure = unsure or m is None or m < loc.margin_bound
+        # the odometry drift learns from a sure track by these rules; the log's reference below only tells
+        # the reader more (a track that fits worse than this sensor's sure ones is WARN)
+        self.sure_track[k] = not unsure
+        if loc.fit_monitor_only and loc.fit_score is not None:
+            unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
         self.diag_level[k] = 1 if unsure else 0
+        if self.sure_track[k] and loc.fit_reference is not None and loc.fit_score is not None:
+            loc.fit_reference.add(loc.fit_score)  # a sure track: the log's reference (fit.monitor_hold_*)
         self.diag_mode.append(mode)
         if t >= self.next_belief:
             self.belief_t.append(t)
