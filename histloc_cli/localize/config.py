@@ -475,8 +475,11 @@ class FitConfig(_Model):
     monitor_hold_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.6
     monitor_reference_updates: Annotated[int, Field(ge=1, le=100000)] = 1000
     monitor_reference_min: Annotated[int, Field(ge=1, le=100000)] = 20
-    # the level is also WARN below monitor_unsure_ratio x the reference (None: the absolute bounds only)
-    monitor_unsure_ratio: Annotated[float, Field(gt=0, le=2)] | None = None
+    # the level is also WARN below monitor_unsure_ratio x the reference (None: the absolute bounds only).
+    # Pseudo-sonar, 40 windows per log: level OK while more than 1 m off Intel 178 -> 163 s, Freiburg 079
+    # 120 -> 71 s in all; the estimates within 0.5 m at level OK 0.79 -> 0.74 and 0.80 -> 0.73 (0.7: 146 /
+    # 52 s, 0.67 / 0.66). The odometry drift and the reference learn from the level before this rule
+    monitor_unsure_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.6
     # the level's bound on a sonar log without a compass, where the heading is the weak part: stricter
     monitor_unsure_score_no_compass: Prob = 0.2
     # fit.mode monitor, at each challenge (gating.challenge_every): the tracked pose's mean log-likelihood per

@@ -4,7 +4,8 @@ The validation region is the ellipse ``(z - x)^T S^-1 (z - x) <= gate_chi2`` aro
 position x, with S = P + R the innovation covariance. Matching searches the axis-aligned box around it
 (the "small cube P" of §4), clamped to ``[min_gate_cells, max_gate_cells]`` per axis; a best match outside
 the ellipse is rejected. A match is *feasible* when its score reaches ``feasible_ratio`` times the running
-mean of the tracked hypothesis's accepted scores.
+mean of the tracked hypothesis's accepted scores. On a sonar log the 2-D fit's score is judged against the
+log's own reference, the median fit of its sure tracks (:class:`FitReference`; a departure from the paper).
 """
 
 from __future__ import annotations
