@@ -11,7 +11,8 @@ A variant is ``NAME:key=value,key=value`` with dotted ``LocalizerConfig`` keys a
 
 Per run: converged, convergence distance, position RMSE after convergence, orientation RMSE of histloc
 (whole run and after convergence) against calibrated odometry started at the *true* pose (the paper's
-Fig. 6 comparison), kidnap recovery, time confidently wrong, replay speed. Per scenario and variant: the
+Fig. 6 comparison), kidnap recovery, time confidently wrong, false alarms in correct tracks (a tracked
+estimate within 0.5 m sent back to the global search), replay speed. Per scenario and variant: the
 rates and medians the targets are stated in.
 """
 
@@ -136,8 +137,12 @@ def _localize(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]
     n_upd = int(loc.pose_t_ns.size)
     gi = np.clip(np.searchsorted(run.gt_t_ns, loc.pose_t_ns, side="right") - 1, 0, run.gt_t_ns.size - 1)
     right = np.hypot(*(loc.pose[:, :2] - run.gt_pose[gi, :2]).T) < 0.5
+    mode = np.array(loc.diag_mode)
+    left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))  # the last tracked updates
     return {
         "ok_right": float(np.mean(loc.diag_level[right] == 0)) if right.any() else None,
+        # false alarms in correct tracks: a tracked estimate within 0.5 m sent back to the global search
+        "false_alarms": int(np.sum(right[left])),
         "scenario": scenario,
         "seed": seed,
         "variant": vname,
@@ -211,6 +216,7 @@ def summarize(rows: list[dict[str, Any]], *, within_m: float) -> list[dict[str, 
                 "recovery_m_max": max((r["recovery_m"] or math.inf) for r in rs) if rec else None,
                 "wrong_s_max": max((r["wrong_s"] or 0.0) for r in rs),
                 "wrong_s_total": sum((r["wrong_s"] or 0.0) for r in rs),
+                "false_alarms_total": sum(r["false_alarms"] for r in rs),
                 "ok_right_median": statistics.median([r["ok_right"] for r in rs if r["ok_right"] is not None]
                                                      or [float("nan")]),
                 "x_realtime_median": statistics.median([r["x_realtime"] for r in rs]),
