@@ -156,6 +156,10 @@ def test_config_file_errors(tmp_path: Path) -> None:
     p.write_text("local_grid:\n  size_cells: 61\n")
     with pytest.raises(ConfigError, match="even"):
         load_localizer_config(p)
+    # a fit reference that needs more scores than it holds would never count
+    p.write_text("fit:\n  monitor_reference_min: 50\n  monitor_reference_updates: 10\n")
+    with pytest.raises(ConfigError, match=r"loc.yaml:2:3: fit: monitor_reference_min \(50\) must be at most"):
+        load_localizer_config(p)
     p.write_text(LocalizerConfig().to_yaml())
     assert load_localizer_config(p) == LocalizerConfig()
 

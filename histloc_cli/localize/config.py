@@ -522,6 +522,16 @@ class FitConfig(_Model):
     wide_step_deg: PosFloat = 2.0
 
     @model_validator(mode="after")
+    def _reference(self) -> FitConfig:
+        # a reference that needs more scores than it holds would never count, silently
+        if self.monitor_reference_min > self.monitor_reference_updates:
+            raise ValueError(
+                f"monitor_reference_min ({self.monitor_reference_min}) must be at most "
+                f"monitor_reference_updates ({self.monitor_reference_updates})"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _boxes(self) -> FitConfig:
         # every pose of a box is scored per hypothesis and update: a box of millions of poses (a step of a
         # micrometre) would hang the replay, so the count is bounded here, where the setting enters

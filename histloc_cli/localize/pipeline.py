@@ -464,24 +464,30 @@ class _Localizer:
         if self.monitor_k_heading < 1.0 and self.fit_score >= self.hold_bound():
             self.fit_rotation = float(r.rotation[0])
 
+    def reference_fit(self) -> float | None:
+        """fit.mode monitor: the log's reference fit score (:class:`FitReference`), once it holds
+        ``fit.monitor_reference_min`` scores (None before, and off monitor mode)."""
+        ref = self.fit_reference
+        if ref is None or ref.count < self.cfg.fit.monitor_reference_min:
+            return None
+        return ref.median()
+
     def hold_bound(self) -> float:
         """fit.mode monitor: the tracked pose's fit score from which missed histogram gates are a false alarm:
-        ``fit.monitor_hold_score``, lowered to ``fit.monitor_hold_ratio`` x the log's reference
-        (:class:`FitReference`) once it holds ``fit.monitor_reference_min`` scores (a sensor whose sure
-        tracks fit the map worse is held to less; never to more)."""
-        fc, ref = self.cfg.fit, self.fit_reference
-        if fc.monitor_hold_ratio is None or ref is None or ref.count < fc.monitor_reference_min:
+        ``fit.monitor_hold_score``, lowered to ``fit.monitor_hold_ratio`` x the log's reference once it exists
+        (a sensor whose sure tracks fit the map worse is held to less; never to more)."""
+        fc, ref = self.cfg.fit, self.reference_fit()
+        if fc.monitor_hold_ratio is None or ref is None:
             return fc.monitor_hold_score
-        return min(fc.monitor_hold_score, fc.monitor_hold_ratio * ref.median())
+        return min(fc.monitor_hold_score, fc.monitor_hold_ratio * ref)
 
     def unsure_reference_bound(self) -> float:
-        """fit.mode monitor: ``fit.monitor_unsure_ratio`` x the log's reference (:class:`FitReference`) once
-        it holds ``fit.monitor_reference_min`` scores; the level is WARN below it (or below the absolute
-        bound). 0 while it does not apply."""
-        fc, ref = self.cfg.fit, self.fit_reference
-        if fc.monitor_unsure_ratio is None or ref is None or ref.count < fc.monitor_reference_min:
+        """fit.mode monitor: ``fit.monitor_unsure_ratio`` x the log's reference once it exists; the level is
+        WARN below it (or below the absolute bound). 0 while it does not apply."""
+        fc, ref = self.cfg.fit, self.reference_fit()
+        if fc.monitor_unsure_ratio is None or ref is None:
             return 0.0
-        return fc.monitor_unsure_ratio * ref.median()
+        return fc.monitor_unsure_ratio * ref
 
     def fit_update(self, log_l: np.ndarray | None) -> np.ndarray | None:
         """The 2-D fit around every hypothesis (``fit.*``): the fitted position is a Kalman update of its IMM,
