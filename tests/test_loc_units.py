@@ -175,6 +175,14 @@ def test_fit_reference_is_the_median_of_the_last_scores() -> None:
     for s in (0.2, 0.3, 0.25, 0.4, 0.35):  # the first three fall out of the window of 5
         ref.add(s)
     assert ref.count == 5 and ref.median() == pytest.approx(0.3)
+    # the running sorted window against numpy's median of the last scores, ties and all
+    rng = np.random.default_rng(7)
+    for length in (1, 2, 7, 50):
+        ref, seen = FitReference(length=length), []
+        for x in np.round(rng.random(400), 2):  # rounded: many ties
+            ref.add(float(x))
+            seen.append(float(x))
+            assert ref.median() == float(np.median(seen[-length:]))
 
 
 def test_resample_pools_occupied_first() -> None:

@@ -10,6 +10,7 @@ log's own reference, the median fit of its sure tracks (:class:`FitReference`; a
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 
@@ -81,15 +82,27 @@ class FitReference:
     heading hypothesis: it survives lost tracks. ``count`` is the number of scores held."""
 
     def __init__(self, *, length: int) -> None:
-        self.scores: deque[float] = deque(maxlen=length)
+        self.length = length
+        self.scores: deque[float] = deque()  # in the order they came
+        self._sorted: list[float] = []  # the same, sorted: the median without a sort per update
 
     @property
     def count(self) -> int:
         return len(self.scores)
 
     def add(self, score: float) -> None:
+        if len(self.scores) == self.length:
+            oldest = self.scores.popleft()
+            del self._sorted[bisect.bisect_left(self._sorted, oldest)]
         self.scores.append(score)
+        bisect.insort(self._sorted, score)
 
     def median(self) -> float:
-        """The median of the scores held (``nan`` while there are none)."""
-        return float(np.median(np.fromiter(self.scores, dtype=np.float64))) if self.scores else math.nan
+        """The median of the scores held (``nan`` while there are none); the mean of the middle two for an
+        even count, as ``numpy.median``."""
+        n = len(self._sorted)
+        if not n:
+            return math.nan
+        if n % 2:
+            return self._sorted[n // 2]
+        return (self._sorted[n // 2 - 1] + self._sorted[n // 2]) / 2.0
