@@ -74,7 +74,8 @@ class FeasibilityMonitor:
 
 class FitReference:
     """The fit score this log's sensor reaches on a sure track: the median of the last ``length`` fit
-    scores (geometric-mean likelihood per end point) of tracked estimates at level OK.
+    scores (geometric-mean likelihood per end point) of tracked estimates at level OK (by every rule but
+    the one this reference sets).
 
     How well end points fit the map depends on the sensor (a sonar ring's cones, crosstalk and specular
     misses against a laser's nearest ranges) more than on the place, so a bound on the score in absolute

@@ -1018,7 +1018,7 @@ class _Replay:
         self.diag_maxp = np.zeros(n_upd)
         self.diag_cpu = np.zeros(n_upd)
         self.diag_level = np.zeros(n_upd, dtype=np.uint8)
-        self.sure_track = np.zeros(n_upd, dtype=np.bool_)  # level OK by all but fit.monitor_unsure_ratio
+        self.last_sure = False  # the last update's level OK by every rule but fit.monitor_unsure_ratio
         self.diag_mode: list[str] = []
         self.belief_t: list[int] = []
         self.belief: list[np.ndarray] = []
@@ -1312,7 +1312,7 @@ class _Replay:
             loc.theta_hat = _wrap(loc.theta_hat + (1.0 - kf) * loc.fit_rotation)
             loc.theta_var = kf**2 * loc.theta_var + (1 - kf) ** 2 * math.radians(oc.theta_m_sigma_deg) ** 2
         sure_track = (was == MODE_TRACKING and loc.mode == MODE_TRACKING and k > 0
-                      and bool(self.sure_track[k - 1]))  # fmt: skip
+                      and self.last_sure)  # fmt: skip
         # searching globally, an accepted compass is an absolute heading measurement of its own
         compass_search = (self.cfg.orientation.drift_from_compass and was == MODE_GLOBAL and compass_ok
                           and self.structure is None and not loc.compass_distrusted)  # fmt: skip
@@ -1637,11 +1637,11 @@ class _Replay:
             unsure = unsure or m is None or m < loc.margin_bound
         # the odometry drift learns from a sure track by these rules; the log's reference below only tells
         # the reader more (a track that fits worse than this sensor's sure ones is WARN)
-        self.sure_track[k] = not unsure
+        self.last_sure = not unsure
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
         self.diag_level[k] = 1 if unsure else 0
-        if self.sure_track[k] and loc.fit_reference is not None and loc.fit_score is not None:
+        if self.last_sure and loc.fit_reference is not None and loc.fit_score is not None:
             loc.fit_reference.add(loc.fit_score)  # a sure track: the log's reference (fit.monitor_hold_*)
         self.diag_mode.append(mode)
         if t >= self.next_belief:
