@@ -475,3 +475,28 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     with pytest.warns(UserWarning, match="no compass"):
         turned = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
     assert not np.array_equal(turned.pose[:, 2], out["default"].pose[:, 2])
+
+
+def test_intel_sonar_slice_reference_level_rule(tmp_path: Path) -> None:
+    """The fit reference's level rule (fit.monitor_unsure_ratio) on 200 s of the real Intel log as
+    pseudo-sonars: WARN also where the tracked pose fits the end points worse than that ratio x the median
+    fit of the log's sure tracks (0.9 here: at the default 0.6 no update of this slice falls below it). It
+    only tells the reader more: the same estimates (the odometry drift and the reference learn from the
+    level before this rule), WARN wherever it was WARN without the rule, and at some tracked updates more."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = _intel_slice(tmp_path, 200.0)
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    for name, ratio in (("on", "0.9"), ("off", "null")):
+        text = f"fit: {{monitor_unsure_ratio: {ratio}}}"
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    on, off = out["on"], out["off"]
+    np.testing.assert_array_equal(on.pose, off.pose)
+    assert np.all(on.diag_level >= off.diag_level)
+    assert np.any(on.diag_level > off.diag_level)
