@@ -419,8 +419,9 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
     """scenarios/paper_office_nocompass.yaml, seed 10: the simulated sonar ring's end points fit the map
     worse than the recorded logs' pseudo-sonars, so at missed histogram gates a correct track's fit score
     sat just under fit.monitor_hold_score (0.18-0.20) and the track was sent back to the global search
-    four times at 0.08-0.15 m error. Held to 0.6 x the log's own reference (the median fit of its sure
-    tracks, about 0.26 here) instead, the track is kept (measured: no such drop)."""
+    at 0.08-0.15 m error (measured: twice; four times before structure.branch_separation_deg 10). Held
+    to 0.6 x the log's own reference (the median fit of its sure tracks, about 0.26 here) instead, the
+    track is kept (measured: no such drop)."""
     from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
@@ -435,7 +436,33 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
         left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
         drops[name] = int(np.sum(err[left] < 0.5))  # correct tracks sent back to the global search
         metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
-    assert drops["reference"] == 0 and drops["absolute"] >= 3
+    assert drops["reference"] == 0 and drops["absolute"] >= 2
     m = metrics["reference"]
     assert m["converged"] and m["position_rmse_converged_m"] < 0.15
     assert m["confidently_wrong_s"] == 0.0
+
+
+def test_heading_hypotheses_for_close_structural_peaks() -> None:
+    """scenarios/intel_lab_nocompass.yaml, seed 9: at the start the strongest structural peak is about 14 deg
+    off (the map has a wing turned against the rest) and the true heading's peak, 17 deg from it, is the
+    second. With a candidate kept only 20 deg away from every other (the old rule), every heading hypothesis
+    was 11-15 deg off and the first lock a quarter turn off (measured 104 deg, converged after 25 m); with
+    structure.branch_separation_deg 10 the true heading has a hypothesis of its own, and the first lock is
+    right (measured -4.6 deg, converged after 2.1 m)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "intel_lab_nocompass.yaml"), seed=9)
+    first_yaw, metrics = {}, {}
+    for name, text in (("close", "{}"), ("apart", "structure: {branch_separation_deg: 20}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        _, yaw_err = _errors(run, loc)
+        k = int(np.flatnonzero(np.array(loc.diag_mode) == "tracking")[0])
+        first_yaw[name] = float(yaw_err[k])  # deg
+        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+    assert first_yaw["close"] < 10.0 and first_yaw["apart"] > 60.0
+    c = metrics["close"]
+    assert c["converged"] and c["convergence_distance_m"] < 15.0 < metrics["apart"]["convergence_distance_m"]
+    assert c["confidently_wrong_s"] == 0.0

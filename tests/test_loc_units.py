@@ -11,7 +11,7 @@ from histloc_cli.localize import imm
 from histloc_cli.localize.gating import FeasibilityMonitor, FitReference, gate_half_cells, inside_gate
 from histloc_cli.localize.histograms import best_shift, match_window, xy_histograms
 from histloc_cli.localize.hybrid_map import resample_occupancy
-from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
+from histloc_cli.localize.hypotheses import HypothesisSet, merge_same_headings, select_candidates
 from histloc_cli.localize.local_grid import build_local_grid, place_readings
 from histloc_cli.localize.ovt import (
     matching_orientation,
@@ -183,6 +183,34 @@ def test_fit_reference_is_the_median_of_the_last_scores() -> None:
             ref.add(float(x))
             seen.append(float(x))
             assert ref.median() == float(np.median(seen[-length:]))
+
+
+def test_heading_hypotheses_at_the_same_heading_are_merged() -> None:
+    """Two heading hypotheses that came to the same heading split its probability; merged, the more
+    probable one stays with both weights; the others are untouched and keep their order."""
+    deg = np.radians
+    h = deg(np.array([1.7, 91.7, 2.2, -179.6, 179.9]))
+    w = np.log(np.array([0.2, 0.1, 0.3, 0.15, 0.25]))
+    idx, lw = merge_same_headings(h, w, deg(1.0))
+    np.testing.assert_array_equal(idx, [1, 2, 4])  # 2.2 absorbs 1.7; 179.9 absorbs -179.6 across +-180
+    np.testing.assert_allclose(np.exp(lw), [0.1, 0.5, 0.4])
+    idx, lw = merge_same_headings(h, w, deg(0.1))  # nothing that close: all kept as they were
+    np.testing.assert_array_equal(idx, np.arange(5))
+    np.testing.assert_array_equal(lw, w)
+    # against a plain greedy twin on random sets: the total probability is kept, the kept ones are apart
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 9))
+        h = rng.uniform(-math.pi, math.pi, n)
+        h[rng.random(n) < 0.4] = h[0] + rng.normal(0, deg(0.5))
+        w = rng.normal(0, 2, n)
+        idx, lw = merge_same_headings(h, w, deg(1.0))
+        assert np.exp(lw).sum() == pytest.approx(np.exp(w).sum())
+        assert np.all(np.diff(idx) > 0) and idx.size >= 1
+        assert int(np.argmax(w)) in idx  # the most probable always stays
+        for a in range(idx.size):
+            for b in range(a + 1, idx.size):
+                assert abs(math.remainder(h[idx[a]] - h[idx[b]], 2 * math.pi)) > deg(1.0)
 
 
 def test_resample_pools_occupied_first() -> None:

@@ -398,6 +398,17 @@ class StructureConfig(_Model):
     # heading hypotheses: one per candidate heading while searching globally; their probabilities are
     # floored at this (a heading the structure offers is never dropped while the search goes on)
     branch_min_probability: OpenProb = 1e-3
+    # a candidate heading within branch_separation_deg of an existing heading hypothesis makes none of its
+    # own. A window's walls often give two peaks 10-20 deg apart, the stronger one the wrong one (a wing of
+    # the building turned against the rest, the sonar cone's bent lines); at 20 deg the simulated Intel lab
+    # without a compass kept only the stronger and locked a quarter turn off in 6 of 10 seeds (10 deg: 0 of
+    # 10; docs/localizer.md, "Heading hypotheses: close peaks, twins merged")
+    branch_separation_deg: Annotated[float, Field(gt=0, le=90)] = 10.0
+    # searching, each heading hypothesis follows its nearest structural heading, so two can come to the same
+    # one: within branch_merge_deg [deg] they are merged (the more probable stays, with both weights; None:
+    # never). Unmerged, copies split one heading's probability and the uniqueness test never passed
+    # (Freiburg 079 pseudo-sonar window at 551 s: no lock in 300 s with three copies at 0.35 / 0.22 / 0.42)
+    branch_merge_deg: Annotated[float, Field(gt=0, le=10)] | None = 1.0
     # The heading hypotheses are weighed by the end points of the window's echoes placed along each one's
     # heading at its hypotheses (likelihood field, Probabilistic Robotics Table 6.3: z_hit exp(-d^2 / 2
     # sigma^2) + z_rand / z_max, d the distance to the nearest occupied map cell), not by eq. 2: the x/y

@@ -209,3 +209,22 @@ def select_candidates(xy: np.ndarray, score: np.ndarray, *, count: int, separati
         out,
     )
     return out[:k].copy()
+
+
+def merge_same_headings(
+    headings_rad: np.ndarray, log_w: np.ndarray, tol_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heading hypotheses that came to the same heading are one: from the most probable down, a heading
+    within ``tol_rad`` of one already kept adds its weight (log-sum-exp) to the nearest such. Returns the
+    indices kept, in their original order, and their log weights."""
+    w = np.asarray(log_w, dtype=np.float64).copy()
+    kept: list[int] = []
+    for i in np.argsort(-w, kind="stable"):
+        d = np.array([abs(math.remainder(float(headings_rad[i] - headings_rad[j]), math.tau)) for j in kept])
+        if d.size and float(d.min()) <= tol_rad:
+            j = kept[int(np.argmin(d))]
+            w[j] = float(np.logaddexp(w[j], w[i]))
+        else:
+            kept.append(int(i))
+    idx = np.array(sorted(kept), dtype=np.int64)
+    return idx, w[idx]

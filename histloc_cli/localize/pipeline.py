@@ -42,7 +42,7 @@ from histloc_cli.localize.gating import FeasibilityMonitor, FitReference, gate_h
 from histloc_cli.localize.heading_filter import HeadingFilter
 from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
-from histloc_cli.localize.hypotheses import HypothesisSet, select_candidates
+from histloc_cli.localize.hypotheses import HypothesisSet, merge_same_headings, select_candidates
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
 from histloc_cli.localize.mcl.sensor import (
     COMBINE_PRODUCT,
@@ -1037,6 +1037,7 @@ class _Replay:
         self.drift_learnt_m = 0.0  # the travel it was learnt over
         self.n_structure = 0  # updates with a structural heading reading
         self.n_spawns = 0  # times heading hypotheses were made
+        self.n_branch_merges = 0  # heading hypotheses merged into a twin at the same heading
         self.max_branches = 1
 
     # ----------------------------------------------------------------------------- set-up pieces
@@ -1148,8 +1149,9 @@ class _Replay:
         keep = [b for b in self.branches if self.n_spawns > 0 and b.mode == MODE_GLOBAL and len(b.hyps)]
         w0 = max((b.log_w for b in keep), default=0.0)
         new = list(keep)
+        sep = math.radians(self.cfg.structure.branch_separation_deg)
         for theta in candidates:
-            if any(abs(_wrap(theta - b.theta_hat)) < math.radians(20.0) for b in new):
+            if any(abs(_wrap(theta - b.theta_hat)) < sep for b in new):
                 continue
             new.append(self.branches[0].branch(theta, var, w0))
         self.branches = new
@@ -1164,6 +1166,24 @@ class _Replay:
         lse = m + math.log(float(np.exp(w - m).sum()))
         for b in self.branches:
             b.log_w -= lse
+
+    def merge_heading_hypotheses(self) -> list[_Localizer]:
+        """Heading hypotheses that came to the same heading (within ``structure.branch_merge_deg``: searching,
+        each follows its nearest structural heading) are one: the more probable one stays, with both
+        weights. Two copies would split one heading's probability between them, and the uniqueness test,
+        which weighs a place by its heading hypothesis's probability, would never pass."""
+        tol = self.cfg.structure.branch_merge_deg
+        if tol is None or len(self.branches) < 2:
+            return self.branches
+        headings = np.array([b.theta_hat for b in self.branches])
+        weights = np.array([b.log_w for b in self.branches])
+        idx, log_w = merge_same_headings(headings, weights, math.radians(tol))
+        if idx.size < len(self.branches):
+            self.n_branch_merges += len(self.branches) - idx.size
+            self.branches = [self.branches[int(i)] for i in idx]
+            for b, w in zip(self.branches, log_w, strict=True):
+                b.log_w = float(w)
+        return self.branches
 
     def weigh_heading_hypotheses(self, have_data: bool) -> int:
         """Bayes over the heading hypotheses: each one's weight times its update evidence (its hypotheses'
@@ -1196,6 +1216,7 @@ class _Replay:
                 self._normalize_branch_weights()
             for b in branches:
                 b.last_log_mass = None
+        branches = self.merge_heading_hypotheses()
         # a heading the structure offers stays a hypothesis while the search goes on: its weight is floored,
         # not dropped (once dropped, nothing would bring the true heading back)
         floor = math.log(self.cfg.structure.branch_min_probability)
@@ -1687,6 +1708,7 @@ class _Replay:
             meta["structure_readings"] = str(self.n_structure)
             meta["heading_hypotheses_made"] = str(self.n_spawns)
             meta["heading_hypotheses_max"] = str(self.max_branches)
+            meta["heading_hypotheses_merged"] = str(self.n_branch_merges)
         return LocalizationRecord(
             source_log=inputs.source_log,
             source_metadata=dict(inputs.source_metadata),
