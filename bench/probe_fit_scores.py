@@ -12,8 +12,11 @@ Replays each log (simulation MCAPs, or 300 s pseudo-sonar windows of a recorded 
 ``bench/sweep_recorded.py``) and records, with the error against the truth,
 
 * the fit score (geometric-mean likelihood per end point) of every tracked update at level OK, and
-* every missed-gate decision (``false_alarm``): the tracked pose's fit score then and whether the track
-  was kept.
+* every missed-gate decision (``false_alarm``): the tracked pose's fit score then, whether the track
+  was kept, and where the score was under the false-alarm bound the fit margin (the tracked pose's mean
+  log-likelihood per end point minus the best far place's of a fresh global step; computed where
+  ``fit.monitor_hold_margin`` is set: ``--variant probe:fit.monitor_hold_margin=1e9`` records it without
+  keeping any track by it, docs/localizer.md "Fit margin at missed gates").
 
 Prints, per log group, the percentiles of both for correct (< 0.5 m) and wrong (> 1 m) tracks, in absolute
 terms and relative to the run's median sure fit, and how many correct / wrong tracks each bound would drop /
@@ -46,7 +49,7 @@ class _Probe:
 
     def __init__(self) -> None:
         self.tracked: list[tuple[int, float, float, float]] = []
-        self.decisions: list[tuple[int, float, float, float, bool]] = []
+        self.decisions: list[tuple[int, float, float, float, bool, float]] = []
         self.t_ns = 0
         record_update, false_alarm, branch_update = P._Replay.record_update, P._Localizer.false_alarm, \
             P._Replay.branch_update
@@ -67,7 +70,10 @@ class _Probe:
             kept = false_alarm(loc, hx, hy, fit_failed=fit_failed)
             if loc.fit_monitor_only and len(loc.hyps) == 1 and loc.fit_score is not None:
                 xy, _ = loc.hyps.state.combined()
-                probe.decisions.append((probe.t_ns, loc.fit_score, float(xy[0, 0]), float(xy[0, 1]), kept))
+                below = loc.fit_score < loc.hold_bound() and loc.fit_margin is not None
+                margin = float(loc.fit_margin) if below else float("nan")
+                row = (probe.t_ns, loc.fit_score, float(xy[0, 0]), float(xy[0, 1]), kept, margin)
+                probe.decisions.append(row)
             return kept
 
         P._Replay.branch_update = on_branch  # type: ignore[method-assign]
@@ -87,7 +93,8 @@ class _Probe:
 
         out = {"s": np.array([r[1] for r in self.tracked]), "e": err(self.tracked),
                "fs": np.array([r[1] for r in self.decisions]), "fe": err(self.decisions),
-               "kept": np.array([r[4] for r in self.decisions], dtype=bool)}  # fmt: skip
+               "kept": np.array([r[4] for r in self.decisions], dtype=bool),
+               "fm": np.array([r[5] for r in self.decisions])}  # fmt: skip
         self.tracked, self.decisions = [], []
         return out
 
@@ -116,6 +123,22 @@ def report(group: str, runs: list[dict[str, np.ndarray]]) -> None:
         hold = fs >= bound
         print(f"   bound {name}: correct dropped {(~hold & good).sum()}/{good.sum()}, wrong kept "
               f"{(hold & bad).sum()}/{bad.sum()}")
+    fm = np.concatenate([r["fm"] for r in sure]) if sure else np.zeros(0)
+    has = np.isfinite(fm)
+    if has.any():
+        g, b = fm[has & good], fm[has & bad]
+        def span(a: np.ndarray) -> str:
+            return f"{a.size} (min {a.min():.2f}, p10/50/90 {_pct(a)}, max {a.max():.2f})" if a.size else "0"
+
+        print(f"   under the bound, fit margin [nats per end point]: correct {span(g)}, wrong {span(b)}")
+        for m in (-0.3, 0.0, 0.2):
+            kg, kb = int((g >= m).sum()), int((b >= m).sum())
+            print(f"   margin >= {m:g}: correct kept {kg}/{g.size}, wrong kept {kb}/{b.size}")
+        rg, rb = (fs / ref)[has & good], (fs / ref)[has & bad]
+        for r in (0.4, 0.5):
+            kg, kb = int(((g >= 0) & (rg >= r)).sum()), int(((b >= 0) & (rb >= r)).sum())
+            print(f"   margin >= 0 and score >= {r:g} x the run's median: correct kept {kg}/{g.size}, "
+                  f"wrong kept {kb}/{b.size}")
 
 
 def main() -> None:

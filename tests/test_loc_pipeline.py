@@ -428,7 +428,8 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=10)
     drops, metrics = {}, {}
-    for name, text in (("reference", "{}"), ("absolute", "fit: {monitor_hold_ratio: null}")):
+    for name, text in (("reference", "fit: {monitor_hold_margin: null}"),
+                       ("absolute", "fit: {monitor_hold_ratio: null, monitor_hold_margin: null}")):
         loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
                               record_timing=False)  # fmt: skip
         err, _ = _errors(run, loc)
@@ -466,3 +467,31 @@ def test_heading_hypotheses_for_close_structural_peaks() -> None:
     c = metrics["close"]
     assert c["converged"] and c["convergence_distance_m"] < 15.0 < metrics["apart"]["convergence_distance_m"]
     assert c["confidently_wrong_s"] == 0.0
+
+
+def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None:
+    """scenarios/paper_office_nocompass.yaml, seed 14: about 248 s in, the histogram gates miss while the
+    tracked pose (0.17 m off) fits the end points at 0.14, under the false-alarm bound (0.16), and the
+    track was sent back to the global search, which did not lock again before the end (converged only
+    after 122 m). The tracked pose fits them far better than any far place of a fresh global step (0.73
+    nats per end point), so with fit.monitor_hold_margin 0 it is a false alarm and the track is kept
+    (measured: converged after 8 m, no correct track left)."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=14)
+    drops, metrics = {}, {}
+    for name, text in (("margin", "{}"), ("bound only", "fit: {monitor_hold_margin: null}")):
+        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        err, _ = _errors(run, loc)
+        mode = np.array(loc.diag_mode)
+        left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
+        drops[name] = int(np.sum(err[left] < 0.5))
+        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+    assert drops["margin"] == 0 and drops["bound only"] >= 1
+    m, b = metrics["margin"], metrics["bound only"]
+    assert m["converged"] and m["convergence_distance_m"] < 15.0
+    assert not b["converged"] or b["convergence_distance_m"] > 60.0
+    assert m["position_rmse_converged_m"] < 0.15 and m["confidently_wrong_s"] == 0.0

@@ -761,7 +761,13 @@ class _Localizer:
             if self.fit_score is not None and self.fit_score >= self.hold_bound():
                 return True
         self.far_fit_score = None
-        found = self._track_margin(hx, hy)
+        hold_margin = self.cfg.fit.monitor_hold_margin if self.fit_monitor_only and not fit_failed else None
+        self.fit_margin = None
+        found = self._track_margin(hx, hy, fit_margin=hold_margin is not None)
+        if hold_margin is not None and self.fit_margin is not None and self.fit_margin >= hold_margin:
+            # fit.mode monitor: the end points fit the tracked pose at least as well as any far place of a
+            # fresh global step (fit.monitor_hold_margin): nothing says the robot is elsewhere
+            return True
         far_poor = self.far_fit_score is not None and self.far_fit_score < self.cfg.fit.unsure_score
         if found is not None and far_poor:
             # no far place explains the end points either (a stretch the map does not have): nothing says the
