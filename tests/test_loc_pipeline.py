@@ -474,8 +474,9 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     tracked pose (0.17 m off) fits the end points at 0.14, under the false-alarm bound (0.16), and the
     track was sent back to the global search, which did not lock again before the end (converged only
     after 122 m). The tracked pose fits them far better than any far place of a fresh global step (0.73
-    nats per end point), so with fit.monitor_hold_margin 0 it is a false alarm and the track is kept
-    (measured: converged after 8 m, no correct track left)."""
+    nats per end point) at 0.52 x the log's reference fit, so with fit.monitor_hold_margin 0 (and
+    monitor_hold_margin_ratio 0.5) it is a false alarm and the track is kept (measured: converged after
+    8 m, no correct track left)."""
     from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate

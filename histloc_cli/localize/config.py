@@ -485,10 +485,13 @@ class FitConfig(_Model):
     # off after the lock 14.8 % of the time instead of 10.5 % (40 windows; docs/localizer.md "Fit reference")
     monitor_hold_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.6
     # below that bound, missed gates are still a false alarm while the tracked pose's fit beats every far
-    # place of a fresh global step by at least monitor_hold_margin nats per end point (None: not asked).
-    # Simulated, correct tracks below the bound at missed gates had margins -0.78..+0.73, wrong ones
-    # -2.44..-0.37 (docs/localizer.md, "Fit margin at missed gates")
+    # place of a fresh global step by at least monitor_hold_margin nats per end point (None: not asked), if
+    # its score is at least monitor_hold_margin_ratio x the reference (None: any score; no reference yet:
+    # not asked). At missed gates under the bound, simulated correct tracks had margins -0.78..+0.73 and
+    # scores 0.5-0.7 x the reference, wrong ones -2.44..-0.37; on the pseudo-sonars wrong ones reached +0.48
+    # at 0.15-0.4 x the reference (docs/localizer.md, "Fit margin at missed gates")
     monitor_hold_margin: float | None = 0.0
+    monitor_hold_margin_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.5
     monitor_reference_updates: Annotated[int, Field(ge=1, le=100000)] = 1000
     monitor_reference_min: Annotated[int, Field(ge=1, le=100000)] = 20
     # the level is also WARN below monitor_unsure_ratio x the reference (None: the absolute bounds only).

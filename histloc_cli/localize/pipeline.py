@@ -762,11 +762,17 @@ class _Localizer:
                 return True
         self.far_fit_score = None
         hold_margin = self.cfg.fit.monitor_hold_margin if self.fit_monitor_only and not fit_failed else None
+        ratio, ref = self.cfg.fit.monitor_hold_margin_ratio, self.reference_fit()
+        if hold_margin is not None and ratio is not None and (
+            ref is None or self.fit_score is None or self.fit_score < ratio * ref
+        ):
+            hold_margin = None  # a fit far below this sensor's sure tracks is not held by a margin
         self.fit_margin = None
         found = self._track_margin(hx, hy, fit_margin=hold_margin is not None)
         if hold_margin is not None and self.fit_margin is not None and self.fit_margin >= hold_margin:
             # fit.mode monitor: the end points fit the tracked pose at least as well as any far place of a
-            # fresh global step (fit.monitor_hold_margin): nothing says the robot is elsewhere
+            # fresh global step (fit.monitor_hold_margin), and not far below the log's sure tracks
+            # (fit.monitor_hold_margin_ratio): nothing says the robot is elsewhere
             return True
         far_poor = self.far_fit_score is not None and self.far_fit_score < self.cfg.fit.unsure_score
         if found is not None and far_poor:
