@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import naive_loc
 import numpy as np
@@ -47,6 +48,25 @@ def _errors(rec: SimulationRecord, out: LocalizationRecord) -> tuple[np.ndarray,
     err = np.hypot(*(out.pose[:, :2] - rec.gt_pose[gi, :2]).T)
     yaw = np.degrees(np.abs((out.pose[:, 2] - rec.gt_pose[gi, 2] + np.pi) % (2 * np.pi) - np.pi))
     return err, yaw
+
+
+def _variants(
+    rec: SimulationRecord, configs: dict[str, str]
+) -> dict[str, tuple[LocalizationRecord, dict[str, Any], int]]:
+    """Each named localizer configuration (YAML text) on the same simulated run: its record, its metrics
+    (evaluate_run) and how many correct tracks (< 0.5 m) it sent back to the global search."""
+    from histloc_cli.evaluate.metrics import evaluate_run
+
+    out = {}
+    for name, text in configs.items():
+        loc = localize_inputs(inputs_from_simulation(rec), config=parse_localizer_config(text),
+                              record_timing=False)  # fmt: skip
+        err, _ = _errors(rec, loc)
+        mode = np.array(loc.diag_mode)
+        left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
+        metrics = evaluate_run(rec, {"histloc": loc})["methods"]["histloc"]
+        out[name] = (loc, metrics, int(np.sum(err[left] < 0.5)))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -422,23 +442,16 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
     at 0.08-0.15 m error (measured: twice; four times before structure.branch_separation_deg 10). Held
     to 0.6 x the log's own reference (the median fit of its sure tracks, about 0.26 here) instead, the
     track is kept (measured: no such drop)."""
-    from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=10)
-    drops, metrics = {}, {}
-    for name, text in (("reference", "fit: {monitor_hold_margin: null}"),
-                       ("absolute", "fit: {monitor_hold_ratio: null, monitor_hold_margin: null}")):
-        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
-                              record_timing=False)  # fmt: skip
-        err, _ = _errors(run, loc)
-        mode = np.array(loc.diag_mode)
-        left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
-        drops[name] = int(np.sum(err[left] < 0.5))  # correct tracks sent back to the global search
-        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
-    assert drops["reference"] == 0 and drops["absolute"] >= 2
-    m = metrics["reference"]
+    out = _variants(run, {
+        "reference": "fit: {monitor_hold_margin: null}",
+        "absolute": "fit: {monitor_hold_ratio: null, monitor_hold_margin: null}",
+    })
+    assert out["reference"][2] == 0 and out["absolute"][2] >= 2
+    m = out["reference"][1]
     assert m["converged"] and m["position_rmse_converged_m"] < 0.15
     assert m["confidently_wrong_s"] == 0.0
 
@@ -450,22 +463,18 @@ def test_heading_hypotheses_for_close_structural_peaks() -> None:
     was 11-15 deg off and the first lock a quarter turn off (measured 104 deg, converged after 25 m); with
     structure.branch_separation_deg 10 the true heading has a hypothesis of its own, and the first lock is
     right (measured -4.6 deg, converged after 2.1 m)."""
-    from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "intel_lab_nocompass.yaml"), seed=9)
-    first_yaw, metrics = {}, {}
-    for name, text in (("close", "{}"), ("apart", "structure: {branch_separation_deg: 20}")):
-        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
-                              record_timing=False)  # fmt: skip
+    out = _variants(run, {"close": "{}", "apart": "structure: {branch_separation_deg: 20}"})
+    first_yaw = {}
+    for name, (loc, _, _) in out.items():
         _, yaw_err = _errors(run, loc)
-        k = int(np.flatnonzero(np.array(loc.diag_mode) == "tracking")[0])
-        first_yaw[name] = float(yaw_err[k])  # deg
-        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
+        first_yaw[name] = float(yaw_err[int(np.flatnonzero(np.array(loc.diag_mode) == "tracking")[0])])  # deg
     assert first_yaw["close"] < 10.0 and first_yaw["apart"] > 60.0
-    c = metrics["close"]
-    assert c["converged"] and c["convergence_distance_m"] < 15.0 < metrics["apart"]["convergence_distance_m"]
+    c = out["close"][1]
+    assert c["converged"] and c["convergence_distance_m"] < 15.0 < out["apart"][1]["convergence_distance_m"]
     assert c["confidently_wrong_s"] == 0.0
 
 
@@ -477,22 +486,13 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     nats per end point) at 0.52 x the log's reference fit, so with fit.monitor_hold_margin 0 (and
     monitor_hold_margin_ratio 0.5) it is a false alarm and the track is kept (measured: converged after
     8 m, no correct track left)."""
-    from histloc_cli.evaluate.metrics import evaluate_run
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=14)
-    drops, metrics = {}, {}
-    for name, text in (("margin", "{}"), ("bound only", "fit: {monitor_hold_margin: null}")):
-        loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
-                              record_timing=False)  # fmt: skip
-        err, _ = _errors(run, loc)
-        mode = np.array(loc.diag_mode)
-        left = np.flatnonzero((mode[:-1] == "tracking") & (mode[1:] != "tracking"))
-        drops[name] = int(np.sum(err[left] < 0.5))
-        metrics[name] = evaluate_run(run, {"histloc": loc})["methods"]["histloc"]
-    assert drops["margin"] == 0 and drops["bound only"] >= 1
-    m, b = metrics["margin"], metrics["bound only"]
+    out = _variants(run, {"margin": "{}", "bound only": "fit: {monitor_hold_margin: null}"})
+    assert out["margin"][2] == 0 and out["bound only"][2] >= 1
+    m, b = out["margin"][1], out["bound only"][1]
     assert m["converged"] and m["convergence_distance_m"] < 15.0
     assert not b["converged"] or b["convergence_distance_m"] > 60.0
     assert m["position_rmse_converged_m"] < 0.15 and m["confidently_wrong_s"] == 0.0
