@@ -488,8 +488,8 @@ class FitConfig(_Model):
     # place of a fresh global step by at least monitor_hold_margin nats per end point (None: not asked), if
     # its score is at least monitor_hold_margin_ratio x the reference (None: any score; no reference yet:
     # not asked). At missed gates under the bound, simulated correct tracks had margins -0.78..+0.73 and
-    # scores 0.5-0.7 x the reference, wrong ones -2.44..-0.37; on the pseudo-sonars wrong ones reached +0.48
-    # at 0.15-0.4 x the reference (docs/localizer.md, "Fit margin at missed gates")
+    # scores 0.5-0.6 x the reference, wrong ones -2.44..-0.37; on the pseudo-sonars wrong ones reached +0.48
+    # below 0.4 x the reference (docs/localizer.md, "Fit margin at missed gates")
     monitor_hold_margin: float | None = 0.0
     monitor_hold_margin_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.5
     monitor_reference_updates: Annotated[int, Field(ge=1, le=100000)] = 1000
