@@ -42,8 +42,8 @@ lint: $(STAMP)  ## ruff and mypy
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-test: lint  ## lint, then every test
-	$(BIN)/python -m pytest -q
+test: lint  ## lint, then every test, on every core (pytest-xdist)
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)  ## run every bench/bench_*.py; output also in bench/results.txt
 	@tmp=$$(mktemp bench/.results.XXXXXX); trap 'rm -f "$$tmp"' EXIT; \
