@@ -496,3 +496,22 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     assert m["converged"] and m["convergence_distance_m"] < 15.0
     assert not b["converged"] or b["convergence_distance_m"] > 60.0
     assert m["position_rmse_converged_m"] < 0.15 and m["confidently_wrong_s"] == 0.0
+
+
+def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
+    """scenarios/paper_office_raw_odometry.yaml, seed 9 (compass, uncalibrated odometry): the first track
+    misses its histogram gates 31 s in while 0.19 m off, and its fit to the end points is under the
+    absolute bound (0.2). With 20 scores needed the log had no fit reference yet: the track went back to
+    the global search, the next lock came at 56 s, 20 deg off, and the run converged only after 42 m.
+    Counting from 10 sure scores (fit.monitor_reference_min), the bound is 0.6 x the reference and the
+    track is kept (measured: converged after 0.1 m, no correct track left)."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_raw_odometry.yaml"), seed=9)
+    out = _variants(run, {"10": "{}", "20": "fit: {monitor_reference_min: 20}"})
+    assert out["10"][2] == 0 and out["20"][2] >= 1
+    a, b = out["10"][1], out["20"][1]
+    assert a["converged"] and a["convergence_distance_m"] < 15.0
+    assert not b["converged"] or b["convergence_distance_m"] > 30.0
+    assert a["confidently_wrong_s"] == 0.0

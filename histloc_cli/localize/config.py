@@ -493,7 +493,12 @@ class FitConfig(_Model):
     monitor_hold_margin: float | None = 0.0
     monitor_hold_margin_ratio: Annotated[float, Field(gt=0, le=2)] | None = 0.5
     monitor_reference_updates: Annotated[int, Field(ge=1, le=100000)] = 1000
-    monitor_reference_min: Annotated[int, Field(ge=1, le=100000)] = 20
+    # the reference counts from monitor_reference_min scores: 10 against 20 on seeds 1-20 of six compass
+    # scenarios, correct tracks sent back to the search 54 -> 33 (paper_office_changes 55 -> 46), no time
+    # at level OK while wrong added; 5 took them to 6, but a drifting track (paper_office_raw_odometry
+    # seed 20, 1.7 m off along a corridor) was then held 12.8 s at level OK (docs/localizer.md, "Fit
+    # reference")
+    monitor_reference_min: Annotated[int, Field(ge=1, le=100000)] = 10
     # the level is also WARN below monitor_unsure_ratio x the reference (None: the absolute bounds only).
     # Pseudo-sonar, 40 windows per log: level OK while more than 1 m off Intel 178 -> 163 s, Freiburg 079
     # 120 -> 71 s in all; the estimates within 0.5 m at level OK 0.79 -> 0.74 and 0.80 -> 0.73 (0.7: 146 /
