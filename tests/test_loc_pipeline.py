@@ -515,3 +515,21 @@ def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
     assert a["converged"] and a["convergence_distance_m"] < 15.0
     assert not b["converged"] or b["convergence_distance_m"] > 30.0
     assert a["confidently_wrong_s"] == 0.0
+
+
+def test_an_old_track_a_far_place_fits_clearly_better_is_not_reported_sure() -> None:
+    """scenarios/kidnapping.yaml, seed 12: after the kidnap the search locks 15 m off in a room like the
+    true one (131 s). Past its first 10 m the new-track margin rule no longer holds, and the track was at
+    level OK for 20 s while a far place fitted the end points better by 0.36 nats per end point. With
+    fit.monitor_margin_unsure_after (-0.3) such an old track is WARN; the rule changes the level only, no
+    estimate (measured: 20.5 s -> 5.4 s at level OK while more than 1 m off)."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "kidnapping.yaml"), seed=12)
+    out = _variants(run, {"after": "{}", "new tracks only": "fit: {monitor_margin_unsure_after: null}"})
+    a, b = out["after"], out["new tracks only"]
+    np.testing.assert_array_equal(a[0].pose, b[0].pose)
+    assert np.any(a[0].diag_level != b[0].diag_level)
+    assert np.all(a[0].diag_level >= b[0].diag_level)  # OK turns into WARN, never the other way
+    assert b[1]["confidently_wrong_s"] > 15.0 and a[1]["confidently_wrong_s"] < 6.0

@@ -522,6 +522,14 @@ class FitConfig(_Model):
     monitor_margin_alpha: OpenProb = 0.3
     monitor_margin_unsure: float | None = 0.0
     monitor_margin_track_m: PosFloat | None = 10.0
+    # with a compass, after monitor_margin_track_m of a track: the reported level is WARN while the smoothed
+    # margin is below this (None: no bound; an old track is not held to beat every far place, only not to
+    # lose to one clearly). The level only: the drift and the reference learn from the level before it.
+    # Seeds 1-20: kidnapping at level OK while more than 1 m off 38.4 s in all (20.5 s longest) -> 15.0 s
+    # (5.4 s), fr079_sim 11.5 -> 8.0 s; right estimates at level OK on the paper's office 0.85 -> 0.74, on
+    # intel_lab and fr079_sim 0.90 / 0.89 unchanged; -0.2: 11.8 s, 0.64; -0.4: 27.2 s, 0.82; 0 (the
+    # new-track bound over whole tracks) 0.34 (docs/localizer.md "Fit margin of an old track")
+    monitor_margin_unsure_after: float | None = -0.3
     monitor_margin_unsure_no_compass: float | None = 0.0
     # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
     # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar

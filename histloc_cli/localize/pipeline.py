@@ -203,6 +203,7 @@ class _Localizer:
         # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
         self.margin_bound: float | None = None
         self.margin_track_m: float | None = None  # it holds over this much of a track's travel (None: all)
+        self.margin_after: float | None = None  # the old-track bound (fit.monitor_margin_unsure_after)
         # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used;
         # fit.monitor_k_heading_no_compass)
         self.monitor_k_heading = 1.0
@@ -709,11 +710,14 @@ class _Localizer:
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
 
-    def margin_rule(self) -> bool:
-        """Whether the fit margin's level rule holds this update (fit.monitor_margin_*)."""
+    def margin_rule(self, *, after: bool = True) -> bool:
+        """Whether a fit margin's level rule holds this update (fit.monitor_margin_*): the new-track rule
+        (over the first ``margin_track_m`` of a track) or, with ``after``, the old-track one beyond it."""
         if self.margin_bound is None:
             return False
-        return self.margin_track_m is None or self.track_travel_m < self.margin_track_m
+        if self.margin_track_m is None or self.track_travel_m < self.margin_track_m:
+            return True
+        return after and self.margin_after is not None
 
     def _monitor_fit_margin(
         self, node_xy: np.ndarray, node_log_l: np.ndarray, xy: np.ndarray
@@ -1004,6 +1008,7 @@ class _Replay:
                 first.monitor_k_heading = fc.monitor_k_heading_no_compass
             else:
                 first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
+                first.margin_after = fc.monitor_margin_unsure_after
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
@@ -1663,7 +1668,8 @@ class _Replay:
         else:
             bound = cfg.fit.monitor_unsure_score
         unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
-        if mode == MODE_TRACKING and loc.margin_rule():
+        new_track = mode == MODE_TRACKING and loc.margin_rule(after=False)
+        if new_track:
             # sonar: OK only once the end points have fitted the tracked place at least as well as any far one
             m = loc.fit_margin_ema
             assert loc.margin_bound is not None
@@ -1673,6 +1679,10 @@ class _Replay:
         self.last_sure = not unsure
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
+        if mode == MODE_TRACKING and not new_track and loc.margin_after is not None and loc.margin_rule():
+            # an old track that a far place now fits clearly better is not reported as sure (level only)
+            m = loc.fit_margin_ema
+            unsure = unsure or (m is not None and m < loc.margin_after)
         self.diag_level[k] = 1 if unsure else 0
         if self.last_sure and loc.fit_reference is not None and loc.fit_score is not None:
             loc.fit_reference.add(loc.fit_score)  # a sure track: the log's reference (fit.monitor_hold_*)
