@@ -363,9 +363,11 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
     run = simulate(load_scenario(DATA.parent / "scenarios" / "compass_bias.yaml"), seed=3)
     out = {}
     # the learnt odometry drift (orientation.drift_*) and the fit reference (fit.monitor_hold_ratio, which
-    # keeps this seed's track through the stretch) hide the failure on this seed: the rule is tested without
-    # them, and the defaults as a whole must hold as well
-    hidden = "fit: {monitor_hold_ratio: null}\norientation: {drift_travel_m: null"
+    # keeps this seed's track through the stretch) hide the failure on this seed, and the old-track margin
+    # rule (fit.monitor_margin_unsure_after) reports the far place as WARN: the rule is tested without them,
+    # and the defaults as a whole must hold as well
+    hidden = ("fit: {monitor_hold_ratio: null, monitor_margin_unsure_after: null}\n"
+              "orientation: {drift_travel_m: null")
     for name, text in (("defaults", "{}"), ("default", hidden + "}"),
                        ("off", hidden + ", distrust_travel_m: null}")):  # fmt: skip
         loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
