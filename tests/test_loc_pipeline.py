@@ -69,6 +69,25 @@ def _variants(
     return out
 
 
+def _kept_and_dropped(
+    scenario: str, seed: int, counterfactual: str, *, dropped_beyond_m: float
+) -> dict[str, Any]:
+    """A simulated run of ``scenarios/<scenario>.yaml`` where the defaults keep every correct track and
+    converge within 15 m, never at level OK while wrong, and the ``counterfactual`` configuration (YAML)
+    sends a correct track back to the global search and converges after ``dropped_beyond_m`` or never.
+    Returns the defaults' metrics."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / f"{scenario}.yaml"), seed=seed)
+    out = _variants(run, {"defaults": "{}", "counterfactual": counterfactual})
+    (_, d, d_dropped), (_, c, c_dropped) = out["defaults"], out["counterfactual"]
+    assert d_dropped == 0 and c_dropped >= 1
+    assert d["converged"] and d["convergence_distance_m"] < 15.0 and d["confidently_wrong_s"] == 0.0
+    assert not c["converged"] or c["convergence_distance_m"] > dropped_beyond_m
+    return d
+
+
 @pytest.fixture(scope="module")
 def smoke_run(smoke_grid):  # type: ignore[no-untyped-def]
     rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=1)
@@ -488,16 +507,9 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     nats per end point) at 0.52 x the log's reference fit, so with fit.monitor_hold_margin 0 (and
     monitor_hold_margin_ratio 0.5) it is a false alarm and the track is kept (measured: converged after
     8 m, no correct track left)."""
-    from histloc_cli.scenario import load_scenario
-    from histloc_cli.simulate import simulate
-
-    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=14)
-    out = _variants(run, {"margin": "{}", "bound only": "fit: {monitor_hold_margin: null}"})
-    assert out["margin"][2] == 0 and out["bound only"][2] >= 1
-    m, b = out["margin"][1], out["bound only"][1]
-    assert m["converged"] and m["convergence_distance_m"] < 15.0
-    assert not b["converged"] or b["convergence_distance_m"] > 60.0
-    assert m["position_rmse_converged_m"] < 0.15 and m["confidently_wrong_s"] == 0.0
+    m = _kept_and_dropped("paper_office_nocompass", 14, "fit: {monitor_hold_margin: null}",
+                          dropped_beyond_m=60.0)  # fmt: skip
+    assert m["position_rmse_converged_m"] < 0.15
 
 
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
@@ -507,16 +519,8 @@ def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
     the global search, the next lock came at 56 s, 20 deg off, and the run converged only after 42 m.
     Counting from 10 sure scores (fit.monitor_reference_min), the bound is 0.6 x the reference and the
     track is kept (measured: converged after 0.1 m, no correct track left)."""
-    from histloc_cli.scenario import load_scenario
-    from histloc_cli.simulate import simulate
-
-    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_raw_odometry.yaml"), seed=9)
-    out = _variants(run, {"10": "{}", "20": "fit: {monitor_reference_min: 20}"})
-    assert out["10"][2] == 0 and out["20"][2] >= 1
-    a, b = out["10"][1], out["20"][1]
-    assert a["converged"] and a["convergence_distance_m"] < 15.0
-    assert not b["converged"] or b["convergence_distance_m"] > 30.0
-    assert a["confidently_wrong_s"] == 0.0
+    _kept_and_dropped("paper_office_raw_odometry", 9, "fit: {monitor_reference_min: 20}",
+                      dropped_beyond_m=30.0)  # fmt: skip
 
 
 def test_an_old_track_a_far_place_fits_clearly_better_is_not_reported_sure() -> None:
