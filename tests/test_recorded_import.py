@@ -441,7 +441,8 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     """The pseudo-sonar level rule without a compass (fit.monitor_margin_unsure_no_compass) on 200 s of the
     real Intel log: the tracked place must fit the end points at least as well as the best far place. It
     only ever turns OK into WARN: the same estimates with the rule, without it and with a bound no place
-    can reach (then tracking is never OK), and fewer OK updates with it than without."""
+    can reach (then tracking is never OK), and fewer OK updates with it than without. The same holds for
+    the margin over nearer places (fit.monitor_margin_near_*)."""
     from histloc_cli.localize import localize_inputs, parse_localizer_config
     from histloc_cli.localize.inputs import read_inputs
 
@@ -451,7 +452,9 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     write_recorded(log, run)
     out = {}
     key = "fit: {monitor_margin_unsure_no_compass: "
-    for name, text in (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}")):
+    near = "fit: {monitor_margin_near_unsure: null}"
+    variants = (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}"), ("far only", near))
+    for name, text in variants:
         # without the odometry drift, learnt at level OK only (orientation.drift_*), the rule changes no
         # estimate
         nodrift = "orientation: {drift_travel_m: null}"
@@ -467,8 +470,10 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     # OK only while tracking, and never before the first comparison of a track (its first update)
     first = np.flatnonzero(tracking)[0]
     assert out["default"].diag_level[first] == 1
-    for name in ("none", "strict"):
+    for name in ("none", "strict", "far only"):
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
+    # the nearer places' margin (fit.monitor_margin_near_*) only turns OK into WARN as well
+    assert np.all(out["default"].diag_level >= out["far only"].diag_level)
     # fit.monitor_k_heading_no_compass (off by default): the tracked pose's fitted rotation turns the heading
     cfg = parse_localizer_config("orientation: {drift_travel_m: null}\n"
                                  "fit: {monitor_k_heading_no_compass: 0.85}")  # fmt: skip

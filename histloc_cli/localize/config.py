@@ -531,6 +531,13 @@ class FitConfig(_Model):
     # new-track bound over whole tracks) 0.34 (docs/localizer.md "Fit margin of an old track")
     monitor_margin_unsure_after: float | None = -0.3
     monitor_margin_unsure_no_compass: float | None = 0.0
+    # without a compass, the reported level only: WARN also while the tracked pose's smoothed margin over the
+    # places farther than monitor_margin_near_m (nearer than the far places: a track drifting along a
+    # corridor) is below monitor_margin_near_unsure (None: no rule). Pseudo-sonar, 40 windows per log: level
+    # OK while more than 1 m off Intel 133 -> 118 s, Freiburg 079 73 -> 42 s in all (longest 12 -> 5 s), right
+    # estimates at level OK 0.74 -> 0.72 and 0.74; 1 m: 120 / 59 s, 1.5 m: 129 / 59 s; simulated no change
+    monitor_margin_near_m: PosFloat = 0.5
+    monitor_margin_near_unsure: float | None = 0.0
     # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
     # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar
     # logs, hurts the simulated ones (docs/localizer.md "Odometry drift")

@@ -202,6 +202,7 @@ class _Localizer:
         self.fit_monitor_only = False
         # fit.mode monitor: the bound of the fit margin's level rule (fit.monitor_margin_unsure*; None: off)
         self.margin_bound: float | None = None
+        self.margin_near_bound: float | None = None  # fit.monitor_margin_near_unsure (no compass)
         self.margin_track_m: float | None = None  # it holds over this much of a track's travel (None: all)
         self.margin_after: float | None = None  # the old-track bound (fit.monitor_margin_unsure_after)
         # fit.mode monitor: K of eq. 8 with the tracked pose's fitted rotation as Theta_M (1.0: not used;
@@ -280,6 +281,8 @@ class _Localizer:
         # place of the global step's fitted top nodes, smoothed over the challenges (fit.monitor_margin_*)
         self.fit_margin: float | None = None
         self.fit_margin_ema: float | None = None
+        self.fit_margin_near: float | None = None  # the same over nearer places (fit.monitor_margin_near_*)
+        self.fit_margin_near_ema: float | None = None
         # while tracking with the fit: the geometric-mean likelihood per end point at the fitted pose
         # against its running mean (fit.feasible_ratio); a histogram gate that fails while the fit holds is
         # a false alarm, a fit that fails fit.fail_updates times in a row is a lost track
@@ -669,13 +672,17 @@ class _Localizer:
         self.challenge_count += 1
         if g.challenge_every <= 0 or self.challenge_count % g.challenge_every or len(self.hyps) != 1:
             return
-        self.fit_margin = None
+        self.fit_margin = self.fit_margin_near = None
         margin = self._track_margin(hx, hy, fit_margin=self.margin_rule())
         if self.fit_margin is not None:
             a = self.cfg.fit.monitor_margin_alpha
             prev_fit = self.fit_margin_ema
             new = self.fit_margin
             self.fit_margin_ema = new if prev_fit is None else (1 - a) * prev_fit + a * new
+        if self.fit_margin_near is not None:
+            a, prev_near = self.cfg.fit.monitor_margin_alpha, self.fit_margin_near_ema
+            near = self.fit_margin_near
+            self.fit_margin_near_ema = near if prev_near is None else (1 - a) * prev_near + a * near
         if margin is None:
             return
         a = g.challenge_alpha
@@ -730,10 +737,15 @@ class _Localizer:
             return None
         top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
         r = self.fitter.fit(self.beams, node_xy[top])
-        far = np.hypot(r.xy[:, 0] - xy[0], r.xy[:, 1] - xy[1]) > self.cfg.hypotheses.challenger_distance_m
+        dist = np.hypot(r.xy[:, 0] - xy[0], r.xy[:, 1] - xy[1])
+        own = math.log(self.fit_score)
+        near = dist > self.cfg.fit.monitor_margin_near_m
+        if self.margin_near_bound is not None and near.any():
+            self.fit_margin_near = own - float(r.mean_loglik[near].max())
+        far = dist > self.cfg.hypotheses.challenger_distance_m
         if not far.any():
             return None
-        return math.log(self.fit_score) - float(r.mean_loglik[far].max())
+        return own - float(r.mean_loglik[far].max())
 
     def _track_failed(
         self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float, have_data: bool
@@ -800,7 +812,7 @@ class _Localizer:
         have been a false alarm); after a real kidnap its likelihood falls far below the new candidates'."""
         self.mode = MODE_GLOBAL
         self.challenge_ema, self.challenged, self.challenge_fails = None, False, 0
-        self.fit_margin_ema = None
+        self.fit_margin_ema = self.fit_margin_near_ema = None
         self.fit_monitor.reset()
         self.heading_lost = True  # a kidnap moves the heading too: the compass re-initializes it
         self.unique_count = 0
@@ -835,7 +847,7 @@ class _Localizer:
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
             self.fit_monitor.reset()
-            self.fit_margin_ema = None
+            self.fit_margin_ema = self.fit_margin_near_ema = None
             self.track_travel_m = 0.0
             self.score_tracked()  # this update's level is judged by the fit as well
             return True
@@ -1005,6 +1017,7 @@ class _Replay:
             first.fit_reference = FitReference(length=fc.monitor_reference_updates)
             if inputs.compass_t_ns.size == 0:
                 first.margin_bound = fc.monitor_margin_unsure_no_compass
+                first.margin_near_bound = fc.monitor_margin_near_unsure
                 first.monitor_k_heading = fc.monitor_k_heading_no_compass
             else:
                 first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
@@ -1679,6 +1692,10 @@ class _Replay:
         self.last_sure = not unsure
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
+        if mode == MODE_TRACKING and loc.margin_near_bound is not None and loc.margin_rule():
+            # nearer places (along a corridor) that fit the end points better: not reported as sure
+            m = loc.fit_margin_near_ema
+            unsure = unsure or (m is not None and m < loc.margin_near_bound)
         if mode == MODE_TRACKING and not new_track and loc.margin_after is not None and loc.margin_rule():
             # an old track that a far place now fits clearly better is not reported as sure (level only)
             m = loc.fit_margin_ema
