@@ -150,6 +150,11 @@ class _Match:
     sigma_m: np.ndarray  # (2,) std of z per axis [m]
 
 
+def _smoothed(prev: float | None, new: float, alpha: float) -> float:
+    """Exponential smoothing with the newest value's weight ``alpha`` (the first value as it is)."""
+    return new if prev is None else (1 - alpha) * prev + alpha * new
+
+
 class _Localizer:
     """State of one replay (kept in one object so the update reads like the procedure above)."""
 
@@ -674,20 +679,14 @@ class _Localizer:
             return
         self.fit_margin = self.fit_margin_near = None
         margin = self._track_margin(hx, hy, fit_margin=self.margin_rule())
+        a = self.cfg.fit.monitor_margin_alpha
         if self.fit_margin is not None:
-            a = self.cfg.fit.monitor_margin_alpha
-            prev_fit = self.fit_margin_ema
-            new = self.fit_margin
-            self.fit_margin_ema = new if prev_fit is None else (1 - a) * prev_fit + a * new
+            self.fit_margin_ema = _smoothed(self.fit_margin_ema, self.fit_margin, a)
         if self.fit_margin_near is not None:
-            a, prev_near = self.cfg.fit.monitor_margin_alpha, self.fit_margin_near_ema
-            near = self.fit_margin_near
-            self.fit_margin_near_ema = near if prev_near is None else (1 - a) * prev_near + a * near
+            self.fit_margin_near_ema = _smoothed(self.fit_margin_near_ema, self.fit_margin_near, a)
         if margin is None:
             return
-        a = g.challenge_alpha
-        prev = self.challenge_ema
-        self.challenge_ema = margin if prev is None else (1 - a) * prev + a * margin
+        self.challenge_ema = _smoothed(self.challenge_ema, margin, g.challenge_alpha)
         self.challenged = self.challenge_ema < g.challenge_unsure_nats
         self.challenge_fails = self.challenge_fails + 1 if self.challenge_ema < g.challenge_exit_nats else 0
         if self.challenge_fails >= g.challenge_exit_checks:
@@ -799,7 +798,7 @@ class _Localizer:
             # with the fit the margin of one update is noisy next to the challenger's smoothed history
             # (gating.challenge_alpha): the track is left on the smoothed margin
             a = self.cfg.gating.challenge_alpha
-            found = (1 - a) * self.challenge_ema + a * found
+            found = _smoothed(self.challenge_ema, found, a)
         return found is not None and found >= margin
 
     def _prior_nodes(self) -> int:
