@@ -731,7 +731,9 @@ class _Localizer:
         """fit.mode monitor: the mean log-likelihood per end point of the tracked pose's fit minus the best
         of the global step's ``fit.top_nodes`` nodes (each fitted) farther than
         ``hypotheses.challenger_distance_m`` [nats per end point]; None without end points or far nodes.
-        The tracked pose's fit is this update's :attr:`fit_score` (:meth:`score_tracked`)."""
+        The tracked pose's fit is this update's :attr:`fit_score` (:meth:`score_tracked`). Without a compass
+        it also sets :attr:`fit_margin_near`, the same over the nodes farther than
+        ``fit.monitor_margin_near_m`` (from the same fits)."""
         if self.fitter is None or self.beams is None or self.fit_score is None:
             return None
         top = np.argsort(-node_log_l, kind="stable")[: self.cfg.fit.top_nodes]
