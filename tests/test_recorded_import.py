@@ -8,6 +8,7 @@ import bz2
 import gzip
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -505,3 +506,67 @@ def test_intel_sonar_slice_reference_level_rule(tmp_path: Path) -> None:
     np.testing.assert_array_equal(on.pose, off.pose)
     assert np.all(on.diag_level >= off.diag_level)
     assert np.any(on.diag_level > off.diag_level)
+
+
+def _backing_log(tmp: Path) -> Path:
+    """Forwards along +x for 2 m, then backing off (tv < 0 on 10 lines) while the driver's ODOM pose keeps
+    moving forwards (Freiburg 079's fault), then forwards 0.5 m; FLASER lines carry the same odometry."""
+    lines = ["PARAM robot_frontlaser_offset 0.0 nohost 0"]
+    beams = np.radians(np.arange(-90, 90, 1.0))
+    r = np.minimum(np.where(np.abs(np.sin(beams)) > 1e-6, 2.0 / np.abs(np.sin(beams)), 40.0), 40.0)
+    logged = 0.0
+    for k in range(36):
+        tv = 0.5 if k <= 20 or k > 30 else -0.5
+        t = 1000.0 + 0.2 * k
+        lines.append(odom_line(logged, 0.0, 0.0, f"{t:.6f}", tv=tv))
+        lines.append(flaser_line(r, (logged, 0.0, 0.0), (logged, 0.0, 0.0), f"{t + 0.01:.6f}"))
+        logged += 0.1
+    p = tmp / "backing.clf"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_odometry_that_hides_backing_off_is_reversed(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    raw = _backing_log(tmp_path)
+    out = tmp_path / "run.mcap"
+    with pytest.warns(UserWarning, match=r"backing\.clf: 9 odometry steps \(0\.9 m\) moved forwards"):
+        res = runner.invoke(cli, ["import", "carmen", str(raw), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    log = load_recorded(out)
+    # steps 21->22 .. 29->30 back off (the mean tv of their two lines is negative; 20->21 and 30->31 have
+    # a mean of 0, the turning points): 2.1 m, back to 1.2 m, then on to 1.7 m
+    np.testing.assert_allclose(log.odom_pose[21, 0], 2.1, atol=1e-9)
+    np.testing.assert_allclose(log.odom_pose[30, 0], 1.2, atol=1e-9)
+    np.testing.assert_allclose(log.odom_pose[35, 0], 1.7, atol=1e-9)
+    assert np.all(log.odom_pose[:, 2] == 0.0)
+    assert json.loads(log.metadata["options"])["keep_odometry"] is False
+    assert log.metadata["odometry_reversed_steps"] == "9"
+    kept = tmp_path / "kept.mcap"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = runner.invoke(cli, ["import", "carmen", str(raw), "--keep-odometry", "-o", str(kept)])
+    assert res.exit_code == 0, res.output
+    np.testing.assert_allclose(load_recorded(kept).odom_pose[35, 0], 3.5, atol=1e-9)
+
+
+def test_signed_odometry_against_a_step_by_step_twin() -> None:
+    from histloc_cli.recorded.importer import signed_odometry
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        n = int(rng.integers(2, 60))
+        pose = np.cumsum(rng.normal(0, [0.1, 0.1, 0.2], size=(n, 3)), axis=0)
+        tv = rng.normal(0, 0.5, size=n) * (rng.random(n) < 0.8)
+        twist = np.stack([tv, np.zeros(n)], 1)
+        got, mask = signed_odometry(pose, twist)
+        want = [pose[0].copy()]
+        flips = 0
+        for k in range(n - 1):
+            d = pose[k + 1, :2] - pose[k, :2]
+            ahead = d[0] * math.cos(pose[k, 2]) + d[1] * math.sin(pose[k, 2])
+            if tv[k] + tv[k + 1] < 0 and ahead > 0:
+                d = -d
+                flips += 1
+            want.append(np.array([want[-1][0] + d[0], want[-1][1] + d[1], pose[k + 1, 2]]))
+        np.testing.assert_allclose(got, np.array(want), atol=1e-9)
+        assert int(mask.sum()) == flips

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import click
@@ -57,6 +58,12 @@ def import_group() -> None:
     help="Largest stamp difference for pairing a corrected scan by time when no raw "
     "scan has its range values.",
 )
+@click.option(
+    "--keep-odometry",
+    is_flag=True,
+    help="Write the ODOM poses as logged, also where a step moves forwards while the line's velocity "
+    "tv says the robot backed off (by default such steps are reversed, with a warning).",
+)
 def carmen_cmd(
     raw_path: Path,
     output: Path,
@@ -65,6 +72,7 @@ def carmen_cmd(
     sonar_from_laser: bool,
     laser: str,
     pair_tolerance_s: float,
+    keep_odometry: bool,
 ) -> None:
     """Import the CARMEN log RAW (plain, .gz or .bz2; old FLASER/RLASER or new ROBOTLASER1/RAWLASER
     lines, ODOM, PARAM laser offsets and maximum range) as a ROS 2 MCAP.
@@ -91,7 +99,10 @@ def carmen_cmd(
         sonar_from_laser=sonar_from_laser,
         laser=laser,
         pair_tolerance_s=pair_tolerance_s,
+        keep_odometry=keep_odometry,
     )
+    if (warning := summary.warning()) is not None:
+        warnings.warn(f"{raw_path}: {warning}", UserWarning, stacklevel=1)
     write_recorded(log, output)
     options.note(f"{output}: {summary.describe()}")
 

@@ -19,4 +19,4 @@ Stage-level package: it imports ``maps``, ``log`` and ``errors`` only. Modules:
 
 #: Version of the importers; stored in every imported log's metadata (``importer_version``). Raise it when
 #: the bytes an importer writes for the same input change.
-IMPORTER_VERSION = "1"
+IMPORTER_VERSION = "2"

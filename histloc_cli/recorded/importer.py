@@ -3,7 +3,10 @@
 
 What goes where:
 
-* ``/odom``: the ``ODOM`` lines, as recorded (own frame; sorted by stamp, stable).
+* ``/odom``: the ``ODOM`` lines (own frame; sorted by stamp, stable), as recorded except where the pose
+  contradicts the line's own velocity: a step whose translation points forwards while the mean ``tv`` of
+  its two lines is negative is reversed (:func:`signed_odometry`; Freiburg 079's driver logs 11 m of
+  backing off as forward travel). ``keep_odometry`` keeps the poses as logged.
 * ``/scan``: the scans of the chosen laser (``front`` by default: ``ROBOTLASER1``, else ``FLASER``, else
   ``RAWLASER1``), geometry from the line layout, maximum range from ``PARAM robot_front_laser_max``
   (CARMEN's 80 m otherwise); readings at or beyond it mean "no return".
@@ -83,6 +86,17 @@ class ImportSummary:
     repaired_stamps: int
     skipped: dict[str, int]
     sonars: int  # pseudo-sonar transducers covered (0 without --sonar-from-laser)
+    reversed_steps: int = 0  # odometry steps reversed by :func:`signed_odometry`
+    reversed_m: float = 0.0  # their length
+
+    def warning(self) -> str | None:
+        """The one line that says the odometry was changed, or None."""
+        if not self.reversed_steps:
+            return None
+        return (
+            f"{self.reversed_steps} odometry steps ({self.reversed_m:.1f} m) moved forwards while their "
+            "logged velocity tv was negative; reversed them (--keep-odometry keeps the poses as logged)"
+        )
 
     def describe(self) -> str:
         parts = [f"{self.scans} scans", f"{self.odometry} odometry messages"]
@@ -115,6 +129,31 @@ def _interp_pose(t_query: np.ndarray, t: np.ndarray, pose: np.ndarray) -> np.nda
     return out
 
 
+def signed_odometry(pose: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Odometry poses (M, 3) whose steps move the way the logged velocities say, and the mask (M - 1,) of
+    the steps that were reversed.
+
+    A step ``k -> k + 1`` is reversed when its translation, in the frame of pose ``k``, points forwards
+    while the mean translational velocity ``tv`` of its two lines is negative: the robot backed off, and
+    the driver integrated the distance without its sign. Its heading change is kept (the headings come
+    from the log unchanged), so every later position moves by the reversed steps' displacements and
+    nothing else. Logs whose ``tv`` is 0 throughout (Intel) or whose poses agree with it come back as
+    they are.
+    """
+    n = pose.shape[0]
+    if n < 2:
+        return pose, np.zeros(0, dtype=bool)
+    dp = np.diff(pose[:, :2], axis=0)
+    forward = dp[:, 0] * np.cos(pose[:-1, 2]) + dp[:, 1] * np.sin(pose[:-1, 2])
+    mask = (twist[1:, 0] + twist[:-1, 0] < 0.0) & (forward > 0.0)
+    if not mask.any():
+        return pose, mask
+    sign = np.where(mask, -1.0, 1.0)[:, None]
+    out = pose.copy()
+    out[1:, :2] = pose[0, :2] + np.cumsum(sign * dp, axis=0)
+    return out, mask
+
+
 def import_carmen(
     raw_path: str | Path,
     *,
@@ -123,6 +162,7 @@ def import_carmen(
     sonar_from_laser: bool = False,
     laser: str = "front",
     pair_tolerance_s: float = DEFAULT_TOLERANCE_S,
+    keep_odometry: bool = False,
 ) -> tuple[RecordedLog, ImportSummary]:
     """Read ``raw_path`` (and ``truth_path``, ``map_path``) into a :class:`RecordedLog` (module docstring)."""
     if laser not in LASER_LINE_TYPES:
@@ -138,13 +178,20 @@ def import_carmen(
             "the log has fewer than two ODOM lines; histloc needs the wheel odometry", file=raw_path
         )
     o_order = np.argsort(raw.odom_t_ns, kind="stable")
-    odom_t, odom_pose, odom_twist = raw.odom_t_ns[o_order], raw.odom_pose[o_order], raw.odom_twist[o_order]
+    odom_t, logged_pose, odom_twist = raw.odom_t_ns[o_order], raw.odom_pose[o_order], raw.odom_twist[o_order]
+    odom_pose, reversed_steps = (
+        (logged_pose, np.zeros(0, dtype=bool)) if keep_odometry else signed_odometry(logged_pose, odom_twist)
+    )
     s_order = np.argsort(scans.t_ns, kind="stable")
     scan_t = scans.t_ns[s_order]
     ranges = scans.ranges_m[s_order]
     robot_pose = scans.robot_pose[s_order]
     if not np.isfinite(robot_pose).all():  # RAWLASER: no pose in the line
         robot_pose = _interp_pose(scan_t, odom_t, odom_pose)
+    elif reversed_steps.any():  # the scans' own odometry poses move with the repaired ODOM positions
+        repaired = _interp_pose(scan_t, odom_t, odom_pose)[:, :2]
+        robot_pose = robot_pose.copy()
+        robot_pose[:, :2] += repaired - _interp_pose(scan_t, odom_t, logged_pose)[:, :2]
     mount = raw.laser_mount(laser)
 
     gt_t = np.zeros(0, dtype=np.int64)
@@ -241,6 +288,7 @@ def import_carmen(
         "pair_tolerance_s": float(pair_tolerance_s),
         "truth": truth_path is not None,
         "map": map_path is not None,
+        "keep_odometry": bool(keep_odometry),
     }
     metadata = {
         "source_format": "carmen",
@@ -252,6 +300,7 @@ def import_carmen(
         "laser_line_type": scans.line_type,
         "scans": str(scan_t.size),
         "odometry": str(odom_t.size),
+        "odometry_reversed_steps": str(int(reversed_steps.sum())),
         "repaired_stamps": str(raw.repaired_stamps),
         "skipped_lines": json.dumps(raw.skipped, sort_keys=True, separators=(",", ":")),
         **truth_meta,
@@ -278,6 +327,8 @@ def import_carmen(
         repaired_stamps=raw.repaired_stamps,
         skipped=dict(raw.skipped),
         sonars=n_sonars,
+        reversed_steps=int(reversed_steps.sum()),
+        reversed_m=float(np.hypot(*np.diff(logged_pose[:, :2], axis=0)[reversed_steps].T).sum()),
     )
     return log, summary
 
