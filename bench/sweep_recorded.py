@@ -17,6 +17,7 @@ Usage (from the repository root)::
   farther than 2 m (eq. 1-2 over the whole map, every 40th update).
 * ``structure``: every 2 s, the error of the structural heading candidate nearest the truth (modulo 180°).
 * ``drift``: the raw odometry's systematic heading error per metre, per radian turned and per second.
+* ``motion``: the odometry's relative motion over 2 s against the truth's (Freiburg 079's backing off).
 * ``endpoints``: every ``--every``-th update, the window's echo end points placed along the true heading
   at the true position and scored in the likelihood field for rotations of -15..+15 deg: where the summed
   log-likelihood peaks and how the single updates' best rotations spread (the heading filter's evidence,
@@ -61,16 +62,19 @@ DATASETS = {
 }  # fmt: skip
 
 
-def imported(dataset: str, *, sonar: bool) -> Path:
-    """The data set as an imported MCAP (made once)."""
+def imported(dataset: str, *, sonar: bool, keep_odometry: bool = False) -> Path:
+    """The data set as an imported MCAP (made once per importer version)."""
+    from histloc_cli.recorded import IMPORTER_VERSION
     from histloc_cli.recorded.importer import import_carmen
     from histloc_cli.recorded.writer import write_recorded
 
     raw, truth, map_yaml = (ROOT / p for p in DATASETS[dataset])
-    out = Path("/tmp/histloc_recorded") / f"{dataset}{'_sonar' if sonar else ''}.mcap"
+    name = f"{dataset}{'_sonar' if sonar else ''}{'_kept' if keep_odometry else ''}-v{IMPORTER_VERSION}.mcap"
+    out = Path("/tmp/histloc_recorded") / name
     if not out.is_file():
         out.parent.mkdir(parents=True, exist_ok=True)
-        log, _ = import_carmen(raw, truth_path=truth, map_path=map_yaml, sonar_from_laser=sonar)
+        log, _ = import_carmen(raw, truth_path=truth, map_path=map_yaml, sonar_from_laser=sonar,
+                               keep_odometry=keep_odometry)
         write_recorded(log, out)
     return out
 
@@ -285,6 +289,36 @@ def run_drift(args: argparse.Namespace) -> None:
               f"{c['per_rad']:+.2f} deg/rad, {c['per_s']:+.2f} deg/s (true minus odometry turn)")
 
 
+def run_motion(args: argparse.Namespace) -> None:
+    """The odometry's relative motion against the truth's over 2 s steps (every 1 s), in the frame of the
+    step's first pose: mean and 99th percentile of the translation error, steps worse than 0.3 m, and steps
+    where the two disagree on the direction of travel (one forwards, the other backwards, both > 0.1 m)."""
+    from histloc_cli.recorded.writer import load_recorded
+
+    log = load_recorded(imported(args.dataset, sonar=args.sonar, keep_odometry=args.keep_odometry))
+
+    def at(t: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        yaw = np.unwrap(pose[:, 2])
+        return np.stack([np.interp(t, stamps, pose[:, 0]), np.interp(t, stamps, pose[:, 1]),
+                         np.interp(t, stamps, yaw)], axis=1)
+
+    def rel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        d = b[:, :2] - a[:, :2]
+        c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+
+    t = np.arange(float(log.gt_t_ns[0]), float(log.gt_t_ns[-1]) - 2e9, 1e9)
+    g = rel(at(t, log.gt_t_ns, log.gt_pose), at(t + 2e9, log.gt_t_ns, log.gt_pose))
+    o = rel(at(t, log.odom_t_ns, log.odom_pose), at(t + 2e9, log.odom_t_ns, log.odom_pose))
+    e = np.hypot(*(g - o).T)
+    moving = (np.abs(g[:, 0]) > 0.1) & (np.abs(o[:, 0]) > 0.1)
+    wrong_way = int(np.sum(moving & (np.sign(g[:, 0]) != np.sign(o[:, 0]))))
+    reversed_steps = log.metadata.get("odometry_reversed_steps", "?")
+    print(f"{args.dataset}: {e.size} steps of 2 s; translation error mean {e.mean():.3f} m, 99th percentile "
+          f"{np.percentile(e, 99):.2f} m, worse than 0.3 m: {int(np.sum(e > 0.3))}; opposite directions of "
+          f"travel: {wrong_way}; odometry steps reversed by the import: {reversed_steps}")
+
+
 def run_endpoints(args: argparse.Namespace) -> None:
     from histloc_cli.evaluate.truth import load_run
     from histloc_cli.localize.mcl.sensor import COMBINE_PRODUCT, likelihood_field_loglik
@@ -338,10 +372,12 @@ def run_endpoints(args: argparse.Namespace) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("analysis", choices=["windows", "rank", "margin", "structure", "drift", "endpoints"])
+    ap.add_argument("analysis",
+                    choices=["windows", "rank", "margin", "structure", "drift", "motion", "endpoints"])
     ap.add_argument("--log", help="endpoints: any log with a truth and no compass instead of --dataset")
     ap.add_argument("--dataset", choices=sorted(DATASETS), default="intel")
     ap.add_argument("--sonar", action="store_true", help="the pseudo-sonar import (8 front sonars)")
+    ap.add_argument("--keep-odometry", action="store_true", help="motion: the odometry as logged")
     ap.add_argument("--true-heading", action="store_true", help="feed the true heading as a compass")
     ap.add_argument("--starts", default="0,250,500,750,1000,1250,1500,1750,2000,2250")
     ap.add_argument("--duration", type=float, default=150.0)
@@ -351,7 +387,7 @@ def main() -> None:
     ap.add_argument("--offset", type=float, nargs="*", default=[0.0, 1.0, 2.0, 5.0])
     args = ap.parse_args()
     runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure,
-            "drift": run_drift, "endpoints": run_endpoints}
+            "drift": run_drift, "motion": run_motion, "endpoints": run_endpoints}
     runs[args.analysis](args)
 
 
