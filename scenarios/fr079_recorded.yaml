@@ -16,13 +16,13 @@ recorded:
   truth: ../data/datasets/fr079/fr079-corrected.log.gz
   start_offsets_s: [0, 76, 152, 228, 304, 380, 456, 532, 608, 684]   # seed s starts at offsets[s % 10]
 # The issue's laser targets and where both methods stand: README, "Real recorded logs"; run both with
-# --method histloc,mcl. The bounds are the issue's laser targets per window where all ten windows meet them
-# (this machine, 2026-12-16: held lock after 0.65 m median, 3.9 m max; at most 1.0 s at level OK while
-# more than 1 m off); more than 1 m off after the lock: 1.5 % and 1.9 % of the time in two windows (the
-# odometry event at 305 s of the log), so bounded at 2 % (the target is 1 %), and the RMSE after the lock
-# (0.055 m median, 2.0 m max) is not bounded per window.
+# --method histloc,mcl. The bounds are the issue's laser targets per window, all of which every window
+# meets (this machine, 2026-12-17, after the importer's repair of this log's odometry: held lock after
+# 0.6 m median, 10 m max; RMSE after the lock 0.048 m median, 0.052 m max; 0 % more than 1 m off after
+# it; at most 1.0 s at level OK while more than 1 m off).
 expect:
   histloc.held_lock_distance_m: {max: 20.0}
-  histloc.fraction_over_1m_after_lock: {max: 0.02}
+  histloc.position_rmse_after_lock_m: {max: 0.15}
+  histloc.fraction_over_1m_after_lock: {max: 0.01}
   histloc.confidently_wrong_s: {max: 2.0}
   odometry.position_rmse_m: {min: 0}

@@ -438,6 +438,33 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     assert not np.array_equal(out["off"].pose, out["default"].pose)
 
 
+def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
+    intel_slice: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """orientation.drift_with_fit: on a laser log the 2-D fit measures the tracked heading every update, and
+    the odometry drift is not learnt by default (the same estimates as with the drift off); asked for, it
+    is learnt, reported and changes the estimates."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = intel_slice
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    variants = (("default", "{}"), ("off", "orientation: {drift_travel_m: null}"),
+                ("with_fit", "orientation: {drift_with_fit: true}"))  # fmt: skip
+    for name, text in variants:
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    assert out["default"].metadata["fit"] == "on"
+    assert "odometry_drift_deg_per_m" not in out["default"].metadata
+    np.testing.assert_array_equal(out["default"].pose, out["off"].pose)
+    assert float(out["with_fit"].metadata["odometry_drift_deg_per_m"]) != 0.0
+    assert not np.array_equal(out["with_fit"].pose, out["default"].pose)
+
+
 def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     """The pseudo-sonar level rule without a compass (fit.monitor_margin_unsure_no_compass) on 200 s of the
     real Intel log: the tracked place must fit the end points at least as well as the best far place. It
@@ -513,7 +540,8 @@ def _backing_log(tmp: Path) -> Path:
     moving forwards (Freiburg 079's fault), then forwards 0.5 m; FLASER lines carry the same odometry."""
     lines = ["PARAM robot_frontlaser_offset 0.0 nohost 0"]
     beams = np.radians(np.arange(-90, 90, 1.0))
-    r = np.minimum(np.where(np.abs(np.sin(beams)) > 1e-6, 2.0 / np.abs(np.sin(beams)), 40.0), 40.0)
+    with np.errstate(divide="ignore"):
+        r = np.minimum(np.where(np.abs(np.sin(beams)) > 1e-6, 2.0 / np.abs(np.sin(beams)), 40.0), 40.0)
     logged = 0.0
     for k in range(36):
         tv = 0.5 if k <= 20 or k > 30 else -0.5

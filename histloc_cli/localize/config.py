@@ -330,8 +330,12 @@ class OrientationConfig(_Model):
     # Learnt only from a track at level OK (the update before) and, with drift_from_compass, from an
     # accepted compass while searching; from updates that travel at least drift_min_step_m and correct by
     # at most drift_max_correction_deg (not a re-initialization); bounded by drift_max_deg_per_m.
-    # docs/localizer.md "Odometry drift" has the measurements behind the defaults.
+    # docs/localizer.md "Odometry drift" has the measurements behind the defaults. drift_with_fit: learn it
+    # also where the 2-D fit of the end points measures the tracked heading every update (fit.mode on, or
+    # auto on a laser log); off, as the fit needs no drift term and a stretch that fits poorly carried the
+    # learnt drift, and with it the heading, off (docs/localizer.md "Drift learning and the laser fit").
     drift_travel_m: PosFloat | None = 10.0
+    drift_with_fit: bool = False
     drift_travel_max_m: PosFloat | None = 50.0
     drift_from_compass: bool = True
     drift_min_step_m: NonNegFloat = 0.02

@@ -1368,7 +1368,8 @@ class _Replay:
         # searching globally, an accepted compass is an absolute heading measurement of its own
         compass_search = (self.cfg.orientation.drift_from_compass and was == MODE_GLOBAL and compass_ok
                           and self.structure is None and not loc.compass_distrusted)  # fmt: skip
-        if len(self.branches) == 1 and (sure_track or compass_search):
+        learns = self.cfg.orientation.drift_with_fit or not self.fit_on
+        if learns and len(self.branches) == 1 and (sure_track or compass_search):
             # only from a track the localizer is sure of (level OK the update before), or from the compass
             self.learn_drift(_wrap(loc.theta_hat - theta_pred), motion.dist)
         if placed is not None and len(self.branches) > 1:
@@ -1740,7 +1741,7 @@ class _Replay:
             # the 2-D fit as resolved from fit.mode for this log: on, monitor or off
             "fit": "on" if self.fit_on else ("monitor" if self.branches[0].fit_monitor_only else "off"),
         }
-        if oc.drift_travel_m is not None:
+        if oc.drift_travel_m is not None and (oc.drift_with_fit or not self.fit_on):
             # the odometry heading drift learnt by the end (orientation.drift_*), added to eq. 7
             meta["odometry_drift_deg_per_m"] = f"{math.degrees(self.drift_rad_per_m):.4f}"
         if self.structure is not None:
