@@ -465,6 +465,34 @@ def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
     assert not np.array_equal(out["with_fit"].pose, out["default"].pose)
 
 
+def test_intel_slice_new_laser_track_must_beat_far_places(
+    intel_slice: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """fit.laser_margin_unsure: over the first 10 m of a laser track the level is OK only once the tracked
+    place fits the scan at least as well as every far place. It changes the level only: the same estimates
+    without it and with a bound no track reaches (then no update of a track's first 10 m is OK)."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = intel_slice
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    variants = (("default", "{}"), ("off", "fit: {laser_margin_unsure: null}"),
+                ("strict", "fit: {laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}"))  # fmt: skip
+    for name, text in variants:
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    np.testing.assert_array_equal(out["default"].pose, out["off"].pose)
+    np.testing.assert_array_equal(out["strict"].pose, out["off"].pose)
+    ok = {name: int(np.sum(r.diag_level == 0)) for name, r in out.items()}
+    assert ok["off"] > 20 and ok["strict"] == 0
+    assert ok["strict"] <= ok["default"] <= ok["off"]
+    assert "tracking" in out["strict"].diag_mode
+
+
 def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     """The pseudo-sonar level rule without a compass (fit.monitor_margin_unsure_no_compass) on 200 s of the
     real Intel log: the tracked place must fit the end points at least as well as the best far place. It

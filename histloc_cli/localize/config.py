@@ -526,6 +526,14 @@ class FitConfig(_Model):
     monitor_margin_alpha: OpenProb = 0.3
     monitor_margin_unsure: float | None = 0.0
     monitor_margin_track_m: PosFloat | None = 10.0
+    # fit.mode on (a laser log): the same new-track rule, from the fitted top nodes of the challenge's global
+    # step: over the first laser_margin_track_m of a track the level is WARN until the smoothed margin per
+    # end point over the best far place is at least laser_margin_unsure (None: not used). The level only.
+    # 40 laser windows per log: level OK while more than 1 m off Intel 19 -> 12 s in all (longest 6 -> 4
+    # s), Freiburg 079 1 -> 0 s; estimates within 0.5 m at level OK 0.91 -> 0.90 and 0.98 -> 0.97; bounds
+    # 0.1 and 0.2, or over 20 m, the same 12 s (docs/localizer.md "A new laser track against far places")
+    laser_margin_unsure: float | None = 0.0
+    laser_margin_track_m: PosFloat | None = 10.0
     # with a compass, after monitor_margin_track_m of a track: the reported level is WARN while the smoothed
     # margin is below this (None: no bound; an old track is not held to beat every far place, only not to
     # lose to one clearly). The level only: the drift and the reference learn from the level before it.

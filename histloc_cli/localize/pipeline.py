@@ -712,6 +712,10 @@ class _Localizer:
             return None
         if self.fitting():
             self.far_fit_score = math.exp(float(self.candidate_fit[j]))
+            if fit_margin and self.fit_score is not None:
+                far = np.hypot(node_xy[:, 0] - xp[0, 0], node_xy[:, 1] - xp[0, 1])
+                far_fit = self.candidate_fit[far > self.cfg.hypotheses.challenger_distance_m]
+                self.fit_margin = math.log(self.fit_score) - float(far_fit.max())
         elif fit_margin:
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
@@ -1023,6 +1027,8 @@ class _Replay:
             else:
                 first.margin_bound, first.margin_track_m = fc.monitor_margin_unsure, fc.monitor_margin_track_m
                 first.margin_after = fc.monitor_margin_unsure_after
+        if self.fit_on and fc.laser_margin_unsure is not None:
+            first.margin_bound, first.margin_track_m = fc.laser_margin_unsure, fc.laser_margin_track_m
         if self.fit_on or first.fit_monitor_only:
             first.fitter = ScanFit(inputs.grid, sigma_m=fc.sigma_m, max_dist_m=fc.max_dist_m, z_hit=fc.z_hit,
                                    z_rand=1.0 - fc.z_hit,
