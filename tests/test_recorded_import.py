@@ -438,12 +438,8 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     assert not np.array_equal(out["off"].pose, out["default"].pose)
 
 
-def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
-    intel_slice: tuple[Path, Path], tmp_path: Path
-) -> None:
-    """orientation.drift_with_fit: on a laser log the 2-D fit measures the tracked heading every update, and
-    the odometry drift is not learnt by default (the same estimates as with the drift off); asked for, it
-    is learnt, reported and changes the estimates."""
+def _laser_slice_runs(intel_slice: tuple[Path, Path], tmp_path: Path, variants: dict[str, str]) -> dict:
+    """The Intel laser slice imported and localized once per config text (name -> LocalizerRecord)."""
     from histloc_cli.localize import localize_inputs, parse_localizer_config
     from histloc_cli.localize.inputs import read_inputs
 
@@ -452,12 +448,22 @@ def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
     run = tmp_path / "slice.mcap"
     write_recorded(log, run)
     out = {}
-    variants = (("default", "{}"), ("off", "orientation: {drift_travel_m: null}"),
-                ("with_fit", "orientation: {drift_with_fit: true}"))  # fmt: skip
-    for name, text in variants:
+    for name, text in variants.items():
         cfg = parse_localizer_config(text)
         with pytest.warns(UserWarning, match="no compass"):
             out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    return out
+
+
+def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
+    intel_slice: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """orientation.drift_with_fit: on a laser log the 2-D fit measures the tracked heading every update, and
+    the odometry drift is not learnt by default (the same estimates as with the drift off); asked for, it
+    is learnt, reported and changes the estimates."""
+    out = _laser_slice_runs(intel_slice, tmp_path, {
+        "default": "{}", "off": "orientation: {drift_travel_m: null}",
+        "with_fit": "orientation: {drift_with_fit: true}"})  # fmt: skip
     assert out["default"].metadata["fit"] == "on"
     assert "odometry_drift_deg_per_m" not in out["default"].metadata
     np.testing.assert_array_equal(out["default"].pose, out["off"].pose)
@@ -471,20 +477,9 @@ def test_intel_slice_new_laser_track_must_beat_far_places(
     """fit.laser_margin_unsure: over the first 10 m of a laser track the level is OK only once the tracked
     place fits the scan at least as well as every far place. It changes the level only: the same estimates
     without it and with a bound no track reaches (then no update of a track's first 10 m is OK)."""
-    from histloc_cli.localize import localize_inputs, parse_localizer_config
-    from histloc_cli.localize.inputs import read_inputs
-
-    raw, cor = intel_slice
-    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP)
-    run = tmp_path / "slice.mcap"
-    write_recorded(log, run)
-    out = {}
-    variants = (("default", "{}"), ("off", "fit: {laser_margin_unsure: null}"),
-                ("strict", "fit: {laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}"))  # fmt: skip
-    for name, text in variants:
-        cfg = parse_localizer_config(text)
-        with pytest.warns(UserWarning, match="no compass"):
-            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    out = _laser_slice_runs(intel_slice, tmp_path, {
+        "default": "{}", "off": "fit: {laser_margin_unsure: null}",
+        "strict": "fit: {laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}"})  # fmt: skip
     np.testing.assert_array_equal(out["default"].pose, out["off"].pose)
     np.testing.assert_array_equal(out["strict"].pose, out["off"].pose)
     ok = {name: int(np.sum(r.diag_level == 0)) for name, r in out.items()}
