@@ -504,7 +504,9 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     out = {}
     key = "fit: {monitor_margin_unsure_no_compass: "
     near = "fit: {monitor_margin_near_unsure: null}"
-    variants = (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}"), ("far only", near))
+    travel = "fit: {monitor_ok_travel_m_no_compass: "
+    variants = (("default", "{}"), ("none", key + "null}"), ("strict", key + "5.0}"), ("far only", near),
+                ("any travel", travel + "null}"), ("long travel", travel + "1000.0}"))  # fmt: skip
     for name, text in variants:
         # without the odometry drift, learnt at level OK only (orientation.drift_*), the rule changes no
         # estimate
@@ -521,10 +523,18 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     # OK only while tracking, and never before the first comparison of a track (its first update)
     first = np.flatnonzero(tracking)[0]
     assert out["default"].diag_level[first] == 1
-    for name in ("none", "strict", "far only"):
+    for name in ("none", "strict", "far only", "any travel", "long travel"):
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
-    # the nearer places' margin (fit.monitor_margin_near_*) only turns OK into WARN as well
+    # the nearer places' margin (fit.monitor_margin_near_*) only turns OK into WARN as well, and so does the
+    # travel a track must have behind it (fit.monitor_ok_travel_m_no_compass): nothing is OK before the
+    # robot has travelled 10 m since the search began at the start of the log
     assert np.all(out["default"].diag_level >= out["far only"].diag_level)
+    assert np.all(out["default"].diag_level >= out["any travel"].diag_level)
+    step = np.hypot(*np.diff(log.odom_pose[:, :2], axis=0).T)
+    odo_travel = np.interp(out["default"].pose_t_ns, log.odom_t_ns[1:], np.cumsum(step))
+    first_ok = np.flatnonzero(out["default"].diag_level == 0)[0]
+    assert odo_travel[first_ok] >= 10.0
+    assert ok["long travel"] == 0
     # fit.monitor_k_heading_no_compass (off by default): the tracked pose's fitted rotation turns the heading
     cfg = parse_localizer_config("orientation: {drift_travel_m: null}\n"
                                  "fit: {monitor_k_heading_no_compass: 0.85}")  # fmt: skip

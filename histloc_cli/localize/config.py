@@ -550,6 +550,13 @@ class FitConfig(_Model):
     # estimates at level OK 0.74 -> 0.72 and 0.74; 1 m: 120 / 59 s, 1.5 m: 129 / 59 s; simulated no change
     monitor_margin_near_m: PosFloat = 0.5
     monitor_margin_near_unsure: float | None = 0.0
+    # fit.mode monitor without a compass, the reported level only: WARN until the robot has travelled this far
+    # since the global search that found the track began (None: no rule). Pseudo-sonar, 40 windows per log:
+    # level OK while more than 1 m off Intel 118 -> 79 s in all, Freiburg 079 14 -> 14 s; estimates within
+    # 0.5 m at level OK 0.72 -> 0.63 and 0.74 -> 0.72 (15 m: 64 s / 14 s, 0.52 / 0.69); simulated without a
+    # compass (seeds 1-20) none at level OK while wrong either way, that share 0.75 -> 0.74 (intel_lab) and
+    # 0.38 -> 0.37 (paper_office) (docs/localizer.md "Travel before a sure track without a compass")
+    monitor_ok_travel_m_no_compass: PosFloat | None = 10.0
     # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
     # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar
     # logs, hurts the simulated ones (docs/localizer.md "Odometry drift")
