@@ -1701,8 +1701,8 @@ class _Replay:
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
         ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
-        short = ok_travel is not None and loc.travel_since_global_m < ok_travel
-        if loc.margin_near_bound is not None and short:
+        if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
+                and loc.travel_since_global_m < ok_travel):  # fmt: skip
             unsure = True  # no compass: a track found over a short stretch is not reported as sure yet
         if mode == MODE_TRACKING and loc.margin_near_bound is not None and loc.margin_rule():
             # nearer places (along a corridor) that fit the end points better: not reported as sure
