@@ -533,9 +533,17 @@ def test_an_old_track_a_far_place_fits_clearly_better_is_not_reported_sure() -> 
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / "kidnapping.yaml"), seed=12)
-    out = _variants(run, {"after": "{}", "new tracks only": "fit: {monitor_margin_unsure_after: null}"})
+    # without the jump rule (fit.jump_m), which alone takes this track for a new one (0.3 s left)
+    out = _variants(run, {"after": "fit: {jump_m: null}",
+                          "new tracks only": "fit: {monitor_margin_unsure_after: null, jump_m: null}",
+                          "default": "{}"})  # fmt: skip
     a, b = out["after"], out["new tracks only"]
     np.testing.assert_array_equal(a[0].pose, b[0].pose)
     assert np.any(a[0].diag_level != b[0].diag_level)
     assert np.all(a[0].diag_level >= b[0].diag_level)  # OK turns into WARN, never the other way
     assert b[1]["confidently_wrong_s"] > 15.0 and a[1]["confidently_wrong_s"] < 6.0
+    # the jump rule: the track's position jumped against the odometry, and as a new track it is WARN (the
+    # estimates differ a little: the odometry drift is learnt from sure tracks only)
+    d = out["default"]
+    assert int(d[0].metadata["track_jumps"]) > 0 and d[1]["confidently_wrong_s"] < 1.0
+    assert d[1]["recovered"] and d[1]["position_rmse_converged_m"] < 0.2

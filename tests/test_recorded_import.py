@@ -421,12 +421,16 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     run = tmp_path / "slice.mcap"
     write_recorded(log, run)
     out = {}
-    variants = (("default", "{}"), ("strict", "fit: {unsure_score: 1.0}"), ("off", "fit: {mode: 'off'}"))
+    # the slice's track travels 2.3 m, less than a track needs without a compass to be OK
+    # (fit.ok_track_travel_m_no_compass): that rule is off here
+    t = "ok_track_travel_m_no_compass: null"
+    variants = (("default", f"fit: {{{t}}}"), ("strict", f"fit: {{{t}, unsure_score: 1.0}}"),
+                ("off", f"fit: {{{t}, mode: 'off'}}"))  # fmt: skip
     for name, text in variants:
         # the odometry drift is learnt at level OK only (orientation.drift_*): without it the level rule
         # must change no estimate
         nodrift = "orientation: {drift_travel_m: null}"
-        cfg = parse_localizer_config(nodrift if text == "{}" else f"{nodrift}\n{text}")
+        cfg = parse_localizer_config(f"{nodrift}\n{text}")
         with pytest.warns(UserWarning, match="no compass"):
             out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
     assert out["default"].metadata["fit"] == "on" and out["off"].metadata["fit"] == "off"
@@ -476,16 +480,46 @@ def test_intel_slice_new_laser_track_must_beat_far_places(
 ) -> None:
     """fit.laser_margin_unsure: over the first 10 m of a laser track the level is OK only once the tracked
     place fits the scan at least as well as every far place. It changes the level only: the same estimates
-    without it and with a bound no track reaches (then no update of a track's first 10 m is OK)."""
+    without it and with a bound no track reaches (then no update of a track's first 10 m is OK). Without
+    the travel a track must have (fit.ok_track_travel_m_no_compass): the slice's track travels 2.3 m."""
+    t = "ok_track_travel_m_no_compass: null"
     out = _laser_slice_runs(intel_slice, tmp_path, {
-        "default": "{}", "off": "fit: {laser_margin_unsure: null}",
-        "strict": "fit: {laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}"})  # fmt: skip
+        "default": f"fit: {{{t}}}", "off": f"fit: {{{t}, laser_margin_unsure: null}}",
+        "strict": f"fit: {{{t}, laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}}"})  # fmt: skip
     np.testing.assert_array_equal(out["default"].pose, out["off"].pose)
     np.testing.assert_array_equal(out["strict"].pose, out["off"].pose)
     ok = {name: int(np.sum(r.diag_level == 0)) for name, r in out.items()}
     assert ok["off"] > 20 and ok["strict"] == 0
     assert ok["strict"] <= ok["default"] <= ok["off"]
     assert "tracking" in out["strict"].diag_mode
+
+
+def test_intel_slice_track_travel_and_jump_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -> None:
+    """fit.ok_track_travel_m_no_compass and fit.jump_m on the Intel laser slice (no compass): a track is OK
+    only once the robot has travelled that far since the switch to tracking, or since the tracked position
+    last jumped against the odometry. Both change the level only: the same estimates without them and with
+    a jump bound every update's correction exceeds (then no track ever has its travel and nothing is OK).
+    Here with 1 m of travel."""
+    # the slice's only track travels 2.3 m: at the default 3 m nothing in it would be OK
+    out = _laser_slice_runs(intel_slice, tmp_path, {
+        "default": "fit: {ok_track_travel_m_no_compass: 1.0}",
+        "off": "fit: {ok_track_travel_m_no_compass: null, jump_m: null}",
+        "no jumps": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: null}",
+        "every jump": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 1.0e-9}"})  # fmt: skip
+    for name in ("off", "no jumps", "every jump"):
+        np.testing.assert_array_equal(out[name].pose, out["default"].pose)
+    ok = {name: out[name].diag_level == 0 for name in out}
+    assert ok["off"].sum() > 20 and ok["every jump"].sum() == 0
+    # each rule only turns OK into WARN
+    assert not np.any(ok["default"] & ~ok["no jumps"]) and not np.any(ok["no jumps"] & ~ok["off"])
+    assert int(out["every jump"].metadata["track_jumps"]) > 10
+    # the first OK update comes after the track's travel: odometry travel since the switch to tracking
+    tracking = np.array([m == "tracking" for m in out["no jumps"].diag_mode])
+    first_track, first_ok = np.flatnonzero(tracking)[0], np.flatnonzero(ok["no jumps"])[0]
+    log = load_recorded(tmp_path / "slice.mcap")
+    step = np.hypot(*np.diff(log.odom_pose[:, :2], axis=0).T)
+    travel = np.interp(out["default"].pose_t_ns, log.odom_t_ns[1:], np.cumsum(step))
+    assert travel[first_ok] - travel[first_track] >= 1.0 - 0.05
 
 
 def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:

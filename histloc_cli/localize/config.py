@@ -557,6 +557,20 @@ class FitConfig(_Model):
     # compass (seeds 1-20) none at level OK while wrong either way, that share 0.75 -> 0.74 (intel_lab) and
     # 0.38 -> 0.37 (paper_office) (docs/localizer.md "Travel before a sure track without a compass")
     monitor_ok_travel_m_no_compass: PosFloat | None = 10.0
+    # without a compass (laser or sonar), the reported level only: WARN also until the robot has travelled
+    # this far since the switch to tracking or the track's last jump (below) (None: no rule); the travel
+    # above counts the search as well. 40 windows per log, level OK while more than 1 m off in all, with
+    # jump_m 0.5: pseudo-sonar Intel 79 -> 11 s, Freiburg 079 14 -> 2 s (estimates within 0.5 m at level OK
+    # 0.63 -> 0.60, 0.72 -> 0.70); laser Intel 12 -> 0 s (0.90 -> 0.84); 3 m without the jump rule: 69 s,
+    # 10 s, 3 s; 6 m 61 s (0.57); simulated (seeds 1-20) no change but kidnapping 15.0 -> 9.9 s
+    # (docs/localizer.md "A track's own travel, and jumps against the odometry")
+    ok_track_travel_m_no_compass: PosFloat | None = 3.0
+    # a tracked position corrected against the odometry by more than jump_m within jump_window_s seconds
+    # (their vector sum) jumped: the track counts as new again for the level rules (its travel restarts, so
+    # the new-track margin rules and the travel above apply again; the estimates are unchanged). None: no
+    # rule. 0.8 m: pseudo-sonar Intel 34 s, Freiburg 079 3 s (0.5 m: 11 s, 2 s)
+    jump_m: PosFloat | None = 0.5
+    jump_window_s: PosFloat = 3.0
     # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
     # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar
     # logs, hurts the simulated ones (docs/localizer.md "Odometry drift")

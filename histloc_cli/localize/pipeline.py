@@ -21,6 +21,7 @@ import copy
 import math
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -241,6 +242,10 @@ class _Localizer:
         self.unique_count = 0
         self.travel_since_global_m = 0.0
         self.track_travel_m = 0.0  # travel since the switch to tracking
+        # the tracked position's corrections against the odometry over the last fit.jump_window_s seconds:
+        # (stamp [ns], dx, dy) [m]; a jump beyond fit.jump_m makes the track new again for the level rules
+        self.corrections: deque[tuple[int, float, float]] = deque()
+        self.n_track_jumps = 0
         self.monitor = FeasibilityMonitor(
             ratio=cfg.gating.feasible_ratio,
             length=cfg.gating.feasible_mean_updates,
@@ -719,6 +724,31 @@ class _Localizer:
         elif fit_margin:
             self.fit_margin = self._monitor_fit_margin(node_xy, node_log_l, xp[0])
         return own - float(node_log_l[j])
+
+    def tracked_xy(self) -> np.ndarray | None:
+        """The tracked hypothesis's combined position (float64 (2,)), None without one."""
+        if self.mode != MODE_TRACKING or len(self.hyps) != 1:
+            return None
+        return self.hyps.state.combined()[0][0].copy()
+
+    def note_correction(self, t_ns: int, corr: np.ndarray) -> None:
+        """Keeps this update's correction of the tracked position against the odometry; when the corrections
+        of the last ``fit.jump_window_s`` sum to more than ``fit.jump_m`` (the estimate jumped while the
+        odometry did not), the track counts as new again for the level rules (its travel restarts), so it
+        must prove itself as a new one does. The estimates are not changed."""
+        jump_m = self.cfg.fit.jump_m
+        if jump_m is None:
+            return
+        window_ns = int(self.cfg.fit.jump_window_s * 1e9)
+        self.corrections.append((t_ns, float(corr[0]), float(corr[1])))
+        while self.corrections and self.corrections[0][0] < t_ns - window_ns:
+            self.corrections.popleft()
+        sx = sum(c[1] for c in self.corrections)
+        sy = sum(c[2] for c in self.corrections)
+        if math.hypot(sx, sy) > jump_m:
+            self.track_travel_m = 0.0
+            self.corrections.clear()
+            self.n_track_jumps += 1
 
     def margin_rule(self, *, after: bool = True) -> bool:
         """Whether a fit margin's level rule holds this update (fit.monitor_margin_*): the new-track rule
@@ -1363,7 +1393,12 @@ class _Replay:
         else:
             hx = hy = np.zeros((n, 3), dtype=np.int32)
         was = loc.mode
+        xy0 = loc.tracked_xy() if was == MODE_TRACKING else None
         loc.position_update(hx, hy, u, motion.dist, have_data)
+        if xy0 is not None and loc.mode == MODE_TRACKING:
+            xy1 = loc.tracked_xy()
+            if xy1 is not None:
+                loc.note_correction(int(self.upd_t[k]), xy1 - xy0 - u)
         if was == MODE_TRACKING and loc.mode == MODE_TRACKING and loc.fit_rotation is not None:
             # the fitted rotation is Theta_M of eq. 8 (Theta_M = theta_hat + rotation)
             kf = self.cfg.fit.k_heading if self.fit_on else loc.monitor_k_heading
@@ -1704,6 +1739,9 @@ class _Replay:
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
             unsure = True  # no compass: a track found over a short stretch is not reported as sure yet
+        ok_track = cfg.fit.ok_track_travel_m_no_compass
+        if ok_track is not None and self.inputs.compass_t_ns.size == 0 and loc.track_travel_m < ok_track:
+            unsure = True  # no compass: a track is not reported as sure before it has this travel behind it
         if mode == MODE_TRACKING and loc.margin_near_bound is not None and loc.margin_rule():
             # nearer places (along a corridor) that fit the end points better: not reported as sure
             m = loc.fit_margin_near_ema
@@ -1748,6 +1786,7 @@ class _Replay:
             "heading_reinitializations": str(sum(b.n_heading_reinit for b in self.branches)),
             "false_alarms_overruled": str(sum(b.n_false_alarms for b in self.branches)),
             "challenger_exits": str(sum(b.n_challenge_exits for b in self.branches)),
+            "track_jumps": str(sum(b.n_track_jumps for b in self.branches)),
             # the 2-D fit as resolved from fit.mode for this log: on, monitor or off
             "fit": "on" if self.fit_on else ("monitor" if self.branches[0].fit_monitor_only else "off"),
         }
