@@ -64,6 +64,15 @@ def import_group() -> None:
     help="Write the ODOM poses as logged, also where a step moves forwards while the line's velocity "
     "tv says the robot backed off (by default such steps are reversed, with a warning).",
 )
+@click.option(
+    "--odometry-lag",
+    default="auto",
+    show_default=True,
+    metavar="auto|off|S",
+    help="The odometry's clock offset against the laser's: measured from the scans' own rotations "
+    "(auto; corrected from 0.05 s on, with a warning), kept as logged (off), or S seconds (the odometry "
+    "stamped t + S describes the robot at the laser's t).",
+)
 def carmen_cmd(
     raw_path: Path,
     output: Path,
@@ -73,6 +82,7 @@ def carmen_cmd(
     laser: str,
     pair_tolerance_s: float,
     keep_odometry: bool,
+    odometry_lag: str,
 ) -> None:
     """Import the CARMEN log RAW (plain, .gz or .bz2; old FLASER/RLASER or new ROBOTLASER1/RAWLASER
     lines, ODOM, PARAM laser offsets and maximum range) as a ROS 2 MCAP.
@@ -88,8 +98,10 @@ def carmen_cmd(
         options.require_file(truth_path, what="corrected log")
     if map_path is not None:
         options.require_file(map_path, what="map")
+    from histloc_cli.recorded.importer import import_carmen, parse_odometry_lag
+
+    lag = parse_odometry_lag(odometry_lag)
     options.prepare_output_file(output, inputs=[raw_path, truth_path, map_path])
-    from histloc_cli.recorded.importer import import_carmen
     from histloc_cli.recorded.writer import write_recorded
 
     log, summary = import_carmen(
@@ -100,8 +112,9 @@ def carmen_cmd(
         laser=laser,
         pair_tolerance_s=pair_tolerance_s,
         keep_odometry=keep_odometry,
+        odometry_lag=lag,
     )
-    if (warning := summary.warning()) is not None:
+    for warning in summary.warnings():
         warnings.warn(f"{raw_path}: {warning}", UserWarning, stacklevel=1)
     write_recorded(log, output)
     options.note(f"{output}: {summary.describe()}")

@@ -9,6 +9,7 @@ Stage-level package: it imports ``maps``, ``log`` and ``errors`` only. Modules:
 * :mod:`~histloc_cli.recorded.truth` -- pairing the corrected log's scans with the raw log's by their
   range values, and the truth carried along odometry between paired scans;
 * :mod:`~histloc_cli.recorded.sonar_from_laser` -- a Pioneer 2DX pseudo-sonar ring derived from a laser;
+* :mod:`~histloc_cli.recorded.clock` -- the odometry's clock offset against the laser's, from the scans;
 * :mod:`~histloc_cli.recorded.writer` -- :class:`~histloc_cli.recorded.writer.RecordedLog` to and from
   MCAP, windows of it;
 * :mod:`~histloc_cli.recorded.importer` -- ``histloc import carmen`` as a library call;
@@ -19,4 +20,4 @@ Stage-level package: it imports ``maps``, ``log`` and ``errors`` only. Modules:
 
 #: Version of the importers; stored in every imported log's metadata (``importer_version``). Raise it when
 #: the bytes an importer writes for the same input change.
-IMPORTER_VERSION = "2"
+IMPORTER_VERSION = "3"

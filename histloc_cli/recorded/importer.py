@@ -6,7 +6,10 @@ What goes where:
 * ``/odom``: the ``ODOM`` lines (own frame; sorted by stamp, stable), as recorded except where the pose
   contradicts the line's own velocity: a step whose translation points forwards while the mean ``tv`` of
   its two lines is negative is reversed (:func:`signed_odometry`; Freiburg 079's driver logs 11 m of
-  backing off as forward travel). ``keep_odometry`` keeps the poses as logged.
+  backing off as forward travel). ``keep_odometry`` keeps the poses as logged. With ``odometry_lag``
+  ``"auto"`` (the default) the odometry's clock offset against the laser's is measured from the scans
+  (:mod:`~histloc_cli.recorded.clock`) and, from ``LAG_MIN_S`` on, the ODOM stamps are shifted by it
+  (Freiburg 079: 0.11 s); ``"off"`` keeps the stamps, a number shifts them by that many seconds.
 * ``/scan``: the scans of the chosen laser (``front`` by default: ``ROBOTLASER1``, else ``FLASER``, else
   ``RAWLASER1``), geometry from the line layout, maximum range from ``PARAM robot_front_laser_max``
   (CARMEN's 80 m otherwise); readings at or beyond it mean "no return".
@@ -39,6 +42,7 @@ from histloc_cli.maps import load_map
 from histloc_cli.recorded import IMPORTER_VERSION
 from histloc_cli.recorded import sonar_from_laser as sfl
 from histloc_cli.recorded.carmen import LASER_LINE_TYPES, read_carmen
+from histloc_cli.recorded.clock import estimate_odometry_lag
 from histloc_cli.recorded.truth import (
     DEFAULT_TOLERANCE_S,
     carry_truth,
@@ -88,15 +92,25 @@ class ImportSummary:
     sonars: int  # pseudo-sonar transducers covered (0 without --sonar-from-laser)
     reversed_steps: int = 0  # odometry steps reversed by :func:`signed_odometry`
     reversed_m: float = 0.0  # their length
+    odometry_lag_s: float = 0.0  # the lag the ODOM stamps were corrected by (0: none)
+    lag_measured: bool = False  # measured from the scans (else given)
 
-    def warning(self) -> str | None:
-        """The one line that says the odometry was changed, or None."""
-        if not self.reversed_steps:
-            return None
-        return (
-            f"{self.reversed_steps} odometry steps ({self.reversed_m:.1f} m) moved forwards while their "
-            "logged velocity tv was negative; reversed them (--keep-odometry keeps the poses as logged)"
-        )
+    def warnings(self) -> list[str]:
+        """One line for each way the odometry was changed."""
+        out = []
+        if self.reversed_steps:
+            out.append(
+                f"{self.reversed_steps} odometry steps ({self.reversed_m:.1f} m) moved forwards while their "
+                "logged velocity tv was negative; reversed them (--keep-odometry keeps the poses as logged)"
+            )
+        if self.odometry_lag_s and self.lag_measured:
+            ahead = "ahead of" if self.odometry_lag_s < 0 else "behind"
+            out.append(
+                f"the odometry's clock runs {abs(self.odometry_lag_s):.2f} s {ahead} the laser's (the scans' "
+                "own rotations against the odometry's turns); shifted the ODOM stamps by "
+                f"{-self.odometry_lag_s:+.2f} s (--odometry-lag off keeps them)"
+            )
+        return out
 
     def describe(self) -> str:
         parts = [f"{self.scans} scans", f"{self.odometry} odometry messages"]
@@ -154,6 +168,29 @@ def signed_odometry(pose: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np
     return out, mask
 
 
+#: the smallest measured clock offset the importer corrects [s]; below it the measurement is noise (Intel:
+#: 0.00 s; a 10 Hz odometry is stamped to 0.1 s)
+LAG_MIN_S = 0.05
+#: the largest offset given by hand [s]
+LAG_MAX_S = 1.0
+
+
+def parse_odometry_lag(text: str | float) -> str | float:
+    """``"auto"``, ``"off"`` or a lag in seconds (finite, within +-LAG_MAX_S); InputError otherwise."""
+    if isinstance(text, str) and text in ("auto", "off"):
+        return text
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not math.isfinite(value) or abs(value) > LAG_MAX_S:
+        raise InputError(
+            f"expected auto, off or a lag in seconds within +-{LAG_MAX_S:g}, got {text!r}",
+            field="--odometry-lag",
+        )
+    return value
+
+
 def import_carmen(
     raw_path: str | Path,
     *,
@@ -163,8 +200,10 @@ def import_carmen(
     laser: str = "front",
     pair_tolerance_s: float = DEFAULT_TOLERANCE_S,
     keep_odometry: bool = False,
+    odometry_lag: str | float = "auto",
 ) -> tuple[RecordedLog, ImportSummary]:
     """Read ``raw_path`` (and ``truth_path``, ``map_path``) into a :class:`RecordedLog` (module docstring)."""
+    odometry_lag = parse_odometry_lag(odometry_lag)
     if laser not in LASER_LINE_TYPES:
         raise InputError(f"expected one of {', '.join(LASER_LINE_TYPES)}, got {laser!r}", field="--laser")
     raw_path = Path(raw_path)
@@ -186,7 +225,23 @@ def import_carmen(
     scan_t = scans.t_ns[s_order]
     ranges = scans.ranges_m[s_order]
     robot_pose = scans.robot_pose[s_order]
-    if not np.isfinite(robot_pose).all():  # RAWLASER: no pose in the line
+    lag_meta: dict[str, str] = {}
+    lag_s = 0.0
+    if odometry_lag == "auto":
+        est = estimate_odometry_lag(scan_t, ranges, scans.angle_min_rad, scans.angle_increment_rad,
+                                    scans.max_range_m, odom_t, odom_pose[:, 2])  # fmt: skip
+        if est is not None:
+            lag_meta = {"odometry_lag_measured_s": repr(est.lag_s), "odometry_lag_pairs": str(est.pairs)}
+            lag_s = est.lag_s if abs(est.lag_s) >= LAG_MIN_S else 0.0
+    elif not isinstance(odometry_lag, str):
+        lag_s = odometry_lag
+    lag_meta["odometry_lag_s"] = repr(float(lag_s))
+    if lag_s:
+        # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
+        odom_t = odom_t - int(round(lag_s * 1e9))
+    if not np.isfinite(robot_pose).all() or lag_s:
+        # RAWLASER has no pose in the line; with the stamps corrected the line's (the latest ODOM then) is
+        # no longer the odometry at the scan
         robot_pose = _interp_pose(scan_t, odom_t, odom_pose)
     elif reversed_steps.any():  # the scans' own odometry poses move with the repaired ODOM positions
         repaired = _interp_pose(scan_t, odom_t, odom_pose)[:, :2]
@@ -289,6 +344,7 @@ def import_carmen(
         "truth": truth_path is not None,
         "map": map_path is not None,
         "keep_odometry": bool(keep_odometry),
+        "odometry_lag": odometry_lag,
     }
     metadata = {
         "source_format": "carmen",
@@ -301,6 +357,7 @@ def import_carmen(
         "scans": str(scan_t.size),
         "odometry": str(odom_t.size),
         "odometry_reversed_steps": str(int(reversed_steps.sum())),
+        **lag_meta,
         "repaired_stamps": str(raw.repaired_stamps),
         "skipped_lines": json.dumps(raw.skipped, sort_keys=True, separators=(",", ":")),
         **truth_meta,
@@ -329,6 +386,8 @@ def import_carmen(
         sonars=n_sonars,
         reversed_steps=int(reversed_steps.sum()),
         reversed_m=float(np.hypot(*np.diff(logged_pose[:, :2], axis=0)[reversed_steps].T).sum()),
+        odometry_lag_s=float(lag_s),
+        lag_measured=odometry_lag == "auto",
     )
     return log, summary
 
