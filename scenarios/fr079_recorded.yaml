@@ -17,9 +17,10 @@ recorded:
   start_offsets_s: [0, 76, 152, 228, 304, 380, 456, 532, 608, 684]   # seed s starts at offsets[s % 10]
 # The issue's laser targets and where both methods stand: README, "Real recorded logs"; run both with
 # --method histloc,mcl. The bounds are the issue's laser targets per window, all of which every window
-# meets (this machine, 2026-12-17, after the importer's repair of this log's odometry: held lock after
-# 0.6 m median, 10 m max; RMSE after the lock 0.048 m median, 0.052 m max; 0 % more than 1 m off after
-# it; 0 s at level OK while more than 1 m off, 1.0 s before the new-track rule for laser logs).
+# meets (this machine, 2026-12-17, after the importer's repair of this log's odometry and of its clock:
+# held lock after 0.6 m median, 3.6 m max; RMSE after the lock 0.045 m median, 0.048 m max; 0 % more than
+# 1 m off after it; 0 s at level OK while more than 1 m off, 1.0 s before the new-track rule for laser
+# logs).
 expect:
   histloc.held_lock_distance_m: {max: 20.0}
   histloc.position_rmse_after_lock_m: {max: 0.15}

@@ -20,12 +20,14 @@ recorded:
 # The replay runs and is scored (the issue's targets and where each method stands: README, "Real
 # recorded logs"); run both methods with --method histloc,mcl.
 # The pseudo-sonar targets met so far are guarded (this machine, 2026-12-17, after the importer's repair
-# of this log's odometry: held lock within 30 m in 8 of 10 windows (median 11 m), RMSE after the lock
-# 0.15 m and more than 1 m off after it 0 % in the median window, level OK while more than 1 m off 0 s
-# median, 6.7 s max); per window the tracking is not at its target yet (README).
+# of this log's odometry and of its clock: held lock within 30 m in 10 of 10 windows (median 10 m), RMSE
+# after the lock 0.13 m and more than 1 m off after it 0 % in the median window (9 of 10 windows at both
+# targets), level OK while more than 1 m off 0 s in every window); per window the tracking is not at its
+# target yet (README).
 expect:
   histloc.held_lock_distance_m.median: {max: 30.0}
-  histloc.position_rmse_after_lock_m.median: {max: 0.30}
+  histloc.position_rmse_after_lock_m.median: {max: 0.20}
   histloc.fraction_over_1m_after_lock.median: {max: 0.02}
   histloc.confidently_wrong_s.median: {max: 5.0}
+  histloc.confidently_wrong_s.max: {max: 2.0}
   odometry.position_rmse_m: {min: 0}
