@@ -76,6 +76,16 @@ def test_too_few_scans_measure_nothing() -> None:
     assert est is None
 
 
+def test_a_robot_that_does_not_turn_has_no_lag() -> None:
+    scan_t = np.arange(0.0, 60.0, 0.2)
+    ranges = np.stack([_room_ranges(-2.0 + 0.05 * k, 0.0, 0.0) for k in range(scan_t.size)])
+    odom_t = np.arange(0.0, 60.0, 0.05)
+    est = clock.estimate_odometry_lag((scan_t * 1e9).astype(np.int64), ranges, float(BEAMS[0]),
+                                      math.radians(1.0), 40.0, (odom_t * 1e9).astype(np.int64),
+                                      np.zeros(odom_t.size))  # fmt: skip
+    assert est is not None and est.lag_s == 0.0
+
+
 def _naive_histogram(ranges: np.ndarray, a0: float, da: float, rmax: float) -> np.ndarray:
     """clock.direction_histograms for one scan, loop by loop."""
     bins = clock.BINS

@@ -15,8 +15,9 @@ against the odometry's turn between the same two stamps shifted by a candidate l
   rectangular building's histogram repeats every 90 deg) and refined by a parabola through the peak.
 * **The lag** (:func:`estimate_odometry_lag`): for every candidate lag ``L`` in ``+-max_lag_s`` (step
   ``step_s``) the Huber mean of (odometry turn between ``t_i + L`` and ``t_j + L``) minus (scan
-  rotation); the lag is the minimum. A constant turn rate hides a lag, so the signal comes from turns
-  starting and stopping; the estimate is reported with the cost at lag 0 and at the minimum.
+  rotation); the lag is the minimum, or 0 where the minimum is not ``MIN_GAIN`` below the cost at 0. A
+  constant turn rate hides a lag, so the signal comes from turns starting and stopping; the estimate is
+  reported with the cost at lag 0 and at the minimum.
 
 A lag ``L`` means the odometry stamped ``t + L`` describes the robot at scan time ``t``; the importer then
 stamps the odometry ``-L`` later (:mod:`~histloc_cli.recorded.importer`).
@@ -34,6 +35,9 @@ SMOOTH_DEG = 1.0  # Gaussian smoothing of the histograms
 SEGMENT_MIN_M, SEGMENT_MAX_M = 0.02, 0.5  # a segment between neighbouring end points on one surface
 RANGE_CAP_M = 30.0  # end points farther than this are too sparse to give directions
 HUBER_DEG = 3.0
+# a lag is reported only where it lowers the cost by more than this share of the cost at lag 0 (Freiburg
+# 079: 8 %); otherwise 0
+MIN_GAIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -144,6 +148,8 @@ def estimate_odometry_lag(
         turn = np.interp(sj + lag, o_s, oy) - np.interp(si + lag, o_s, oy)
         e = np.abs(np.degrees(np.angle(np.exp(1j * (turn - rot)))))
         costs[q] = float(np.mean(np.where(e < HUBER_DEG, 0.5 * e**2, HUBER_DEG * (e - 0.5 * HUBER_DEG))))
-    best = int(np.argmin(costs))
     zero = int(np.argmin(np.abs(lags)))
+    best = int(np.argmin(costs))
+    if costs[zero] - costs[best] <= MIN_GAIN * costs[zero]:
+        best = zero  # no lag explains the turns clearly better than none (a robot that hardly turns)
     return LagEstimate(float(lags[best]), int(rot.size), float(costs[zero]), float(costs[best]))
