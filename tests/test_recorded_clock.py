@@ -182,3 +182,65 @@ def test_a_bad_odometry_lag_is_one_line(tmp_path: Path, runner, value: str) -> N
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--odometry-lag" in lines[0] and "auto, off or a lag" in lines[0]
     assert not out.exists()
+
+
+def _turning_bag(path: Path, lag_s: float) -> None:
+    """The turning robot as a ROS 1 bag (LaserScan and Odometry, stamped in their headers)."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ty = ts.types
+    t0 = 1_600_000_000_000_000_000
+    scan_t, ranges, odom_t, odom_yaw = _series(lag_s)
+
+    def header(t: int, frame: str) -> object:
+        return ty["std_msgs/msg/Header"](
+            seq=0, stamp=ty["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame
+        )
+
+    vec = ty["geometry_msgs/msg/Vector3"]
+    events = []
+    for t, yaw in zip(odom_t, odom_yaw, strict=True):
+        stamp = t0 + int(round(t * 1e9))
+        q = ty["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+        point = ty["geometry_msgs/msg/Point"](x=ROBOT_XY[0], y=ROBOT_XY[1], z=0.0)
+        pose = ty["geometry_msgs/msg/Pose"](position=point, orientation=q)
+        zero = vec(x=0.0, y=0.0, z=0.0)
+        msg = ty["nav_msgs/msg/Odometry"](
+            header=header(stamp, "odom"), child_frame_id="base_link",
+            pose=ty["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=ty["geometry_msgs/msg/TwistWithCovariance"](
+                twist=ty["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                covariance=np.zeros(36)))  # fmt: skip
+        events.append((stamp, "odom", ts.serialize_ros1(msg, "nav_msgs/msg/Odometry")))
+    for t, r in zip(scan_t, ranges, strict=True):
+        stamp = t0 + int(round(t * 1e9))
+        msg = ty["sensor_msgs/msg/LaserScan"](
+            header=header(stamp, "base_link"), angle_min=float(BEAMS[0]), angle_max=float(BEAMS[-1]),
+            angle_increment=math.radians(1.0), time_increment=0.0, scan_time=0.2, range_min=0.02,
+            range_max=40.0, ranges=r.astype(np.float32),
+            intensities=np.zeros(0, dtype=np.float32))  # fmt: skip
+        events.append((stamp, "scan", ts.serialize_ros1(msg, "sensor_msgs/msg/LaserScan")))
+    events.sort(key=lambda e: e[0])
+    with Writer(path) as w:
+        conns = {"odom": w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts),
+                 "scan": w.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=ts)}  # fmt: skip
+        for stamp, kind, raw in events:
+            w.write(conns[kind], stamp, raw)
+
+
+def test_rosbag1_import_corrects_the_odometry_clock(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    bag = tmp_path / "turning.bag"
+    _turning_bag(bag, 0.2)
+    out = tmp_path / "run.mcap"
+    with pytest.warns(UserWarning, match=r"turning\.bag: the odometry's clock runs 0\.2. s behind the laser"):
+        res = runner.invoke(cli, ["import", "rosbag1", str(bag), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    lag = float(load_recorded(out).metadata["odometry_lag_s"])
+    assert abs(lag - 0.2) <= 0.02
+    kept = tmp_path / "kept.mcap"
+    res = runner.invoke(cli, ["import", "rosbag1", str(bag), "--odometry-lag", "off", "-o", str(kept)])
+    assert res.exit_code == 0, res.output
+    np.testing.assert_array_equal(load_recorded(out).odom_t_ns - load_recorded(kept).odom_t_ns,
+                                  -int(round(lag * 1e9)))  # fmt: skip

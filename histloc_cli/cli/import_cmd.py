@@ -9,6 +9,16 @@ import click
 
 from histloc_cli.cli import options
 
+_odometry_lag_option = click.option(
+    "--odometry-lag",
+    default="auto",
+    show_default=True,
+    metavar="auto|off|S",
+    help="The odometry's clock offset against the laser's: measured from the scans' own rotations "
+    "(auto; corrected from 0.05 s on, with a warning), kept as logged (off), or S seconds (the odometry "
+    "stamped t + S describes the robot at the laser's t). Not measured without a laser.",
+)
+
 
 @click.group("import", short_help="Import a recorded log (CARMEN, ROS 1 bag) as a ROS 2 MCAP.")
 def import_group() -> None:
@@ -64,15 +74,7 @@ def import_group() -> None:
     help="Write the ODOM poses as logged, also where a step moves forwards while the line's velocity "
     "tv says the robot backed off (by default such steps are reversed, with a warning).",
 )
-@click.option(
-    "--odometry-lag",
-    default="auto",
-    show_default=True,
-    metavar="auto|off|S",
-    help="The odometry's clock offset against the laser's: measured from the scans' own rotations "
-    "(auto; corrected from 0.05 s on, with a warning), kept as logged (off), or S seconds (the odometry "
-    "stamped t + S describes the robot at the laser's t).",
-)
+@_odometry_lag_option
 def carmen_cmd(
     raw_path: Path,
     output: Path,
@@ -156,6 +158,7 @@ def carmen_cmd(
     metavar="MAP.yaml",
     help="Map to store as /map.",
 )
+@_odometry_lag_option
 def rosbag1_cmd(
     bag_path: Path,
     output: Path,
@@ -164,6 +167,7 @@ def rosbag1_cmd(
     sonar_topic: str | None,
     truth_topic: str | None,
     map_path: Path | None,
+    odometry_lag: str,
 ) -> None:
     """Import the ROS 1 bag BAG (laser or sonar, wheel odometry, optional truth) as a ROS 2 MCAP with
     histloc's topics. Sensor mounts come from the bag's /tf_static or /tf (base frame: the odometry's
@@ -176,10 +180,12 @@ def rosbag1_cmd(
     options.require_file(bag_path, what="bag")
     if map_path is not None:
         options.require_file(map_path, what="map")
-    options.prepare_output_file(output, inputs=[bag_path, map_path])
+    from histloc_cli.recorded.importer import lag_warning, parse_odometry_lag
     from histloc_cli.recorded.rosbag1 import import_rosbag1
     from histloc_cli.recorded.writer import write_recorded
 
+    lag = parse_odometry_lag(odometry_lag)
+    options.prepare_output_file(output, inputs=[bag_path, map_path])
     log, summary = import_rosbag1(
         bag_path,
         scan_topic=scan_topic,
@@ -187,6 +193,10 @@ def rosbag1_cmd(
         sonar_topic=sonar_topic,
         truth_topic=truth_topic,
         map_path=map_path,
+        odometry_lag=lag,
     )
+    applied = float(log.metadata.get("odometry_lag_s", "0"))
+    if applied and lag == "auto":
+        warnings.warn(f"{bag_path}: {lag_warning(applied)}", UserWarning, stacklevel=1)
     write_recorded(log, output)
     options.note(f"{output}: {summary}")

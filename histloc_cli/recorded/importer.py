@@ -104,12 +104,7 @@ class ImportSummary:
                 "logged velocity tv was negative; reversed them (--keep-odometry keeps the poses as logged)"
             )
         if self.odometry_lag_s and self.lag_measured:
-            ahead = "ahead of" if self.odometry_lag_s < 0 else "behind"
-            out.append(
-                f"the odometry's clock runs {abs(self.odometry_lag_s):.2f} s {ahead} the laser's (the scans' "
-                "own rotations against the odometry's turns); shifted the ODOM stamps by "
-                f"{-self.odometry_lag_s:+.2f} s (--odometry-lag off keeps them)"
-            )
+            out.append(lag_warning(self.odometry_lag_s))
         return out
 
     def describe(self) -> str:
@@ -166,6 +161,42 @@ def signed_odometry(pose: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np
     out = pose.copy()
     out[1:, :2] = pose[0, :2] + np.cumsum(sign * dp, axis=0)
     return out, mask
+
+
+def lag_warning(lag_s: float) -> str:
+    """The one line that says the odometry was re-stamped by a measured lag."""
+    ahead = "ahead of" if lag_s < 0 else "behind"
+    return (
+        f"the odometry's clock runs {abs(lag_s):.2f} s {ahead} the laser's (the scans' own rotations "
+        f"against the odometry's turns); shifted the odometry stamps by {-lag_s:+.2f} s (--odometry-lag off "
+        "keeps them)"
+    )
+
+
+def odometry_clock(
+    odometry_lag: str | float,
+    scan_t_ns: np.ndarray,
+    ranges_m: np.ndarray,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    max_range_m: float,
+    odom_t_ns: np.ndarray,
+    odom_yaw_rad: np.ndarray,
+) -> tuple[float, dict[str, str]]:
+    """The lag [s] to correct the odometry's stamps by (``odometry_lag``: auto, off or seconds) and the
+    metadata that records it (``odometry_lag_s``; with auto also what was measured). Both series sorted."""
+    meta: dict[str, str] = {}
+    lag_s = 0.0
+    if odometry_lag == "auto":
+        est = estimate_odometry_lag(scan_t_ns, ranges_m, angle_min_rad, angle_increment_rad, max_range_m,
+                                    odom_t_ns, odom_yaw_rad)  # fmt: skip
+        if est is not None:
+            meta = {"odometry_lag_measured_s": repr(est.lag_s), "odometry_lag_pairs": str(est.pairs)}
+            lag_s = est.lag_s if abs(est.lag_s) >= LAG_MIN_S else 0.0
+    elif not isinstance(odometry_lag, str):
+        lag_s = float(odometry_lag)
+    meta["odometry_lag_s"] = repr(float(lag_s))
+    return lag_s, meta
 
 
 #: the smallest measured clock offset the importer corrects [s]; below it the measurement is noise (Intel:
@@ -225,17 +256,9 @@ def import_carmen(
     scan_t = scans.t_ns[s_order]
     ranges = scans.ranges_m[s_order]
     robot_pose = scans.robot_pose[s_order]
-    lag_meta: dict[str, str] = {}
-    lag_s = 0.0
-    if odometry_lag == "auto":
-        est = estimate_odometry_lag(scan_t, ranges, scans.angle_min_rad, scans.angle_increment_rad,
-                                    scans.max_range_m, odom_t, odom_pose[:, 2])  # fmt: skip
-        if est is not None:
-            lag_meta = {"odometry_lag_measured_s": repr(est.lag_s), "odometry_lag_pairs": str(est.pairs)}
-            lag_s = est.lag_s if abs(est.lag_s) >= LAG_MIN_S else 0.0
-    elif not isinstance(odometry_lag, str):
-        lag_s = odometry_lag
-    lag_meta["odometry_lag_s"] = repr(float(lag_s))
+    lag_s, lag_meta = odometry_clock(odometry_lag, scan_t, ranges, scans.angle_min_rad,
+                                     scans.angle_increment_rad, scans.max_range_m, odom_t,
+                                     odom_pose[:, 2])  # fmt: skip
     if lag_s:
         # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
         odom_t = odom_t - int(round(lag_s * 1e9))

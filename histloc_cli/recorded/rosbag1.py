@@ -32,7 +32,7 @@ import numpy as np
 from histloc_cli.errors import InputError
 from histloc_cli.maps import load_map
 from histloc_cli.recorded import IMPORTER_VERSION
-from histloc_cli.recorded.importer import dataset_name, input_record
+from histloc_cli.recorded.importer import dataset_name, input_record, odometry_clock, parse_odometry_lag
 from histloc_cli.recorded.sonar_from_laser import RANGE_MAX_M, RANGE_MIN_M, pioneer_mounts
 from histloc_cli.recorded.truth import compose, inverse
 from histloc_cli.recorded.writer import LaserSeries, RecordedLog, SonarSeries
@@ -130,9 +130,12 @@ def import_rosbag1(
     sonar_topic: str | None = None,
     truth_topic: str | None = None,
     map_path: str | Path | None = None,
+    odometry_lag: str | float = "auto",
 ) -> tuple[RecordedLog, str]:
     """Read the ROS 1 bag ``bag_path`` into a :class:`RecordedLog` (module docstring); returns it and a
-    one-line summary."""
+    one-line summary. ``odometry_lag`` as for ``histloc import carmen`` (measured from the laser scans;
+    a bag without a LaserScan topic is not measured)."""
+    odometry_lag = parse_odometry_lag(odometry_lag)
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -243,13 +246,20 @@ def import_rosbag1(
     mounts, missing = _mounts_in(edges, base, sorted(frames))
 
     scan_series = None
+    lag_meta: dict[str, str] = {}
     if scans and scan_geom is not None:
         scans.sort(key=lambda s: s[0])
         a0, inc, rmin, rmax = scan_geom
         m = mounts.get(scan_frame, np.zeros(3))
+        scan_t_ns = np.array([s[0] for s in scans], dtype=np.int64)
+        scan_ranges = np.array([s[1] for s in scans], dtype=np.float32)
+        lag_s, lag_meta = odometry_clock(odometry_lag, scan_t_ns, scan_ranges, a0, inc, rmax, odom_t_ns,
+                                         oda[:, 2])  # fmt: skip
+        if lag_s:  # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
+            odom_t_ns = odom_t_ns - int(round(lag_s * 1e9))
         scan_series = LaserSeries(
-            t_ns=np.array([s[0] for s in scans], dtype=np.int64),
-            ranges_m=np.array([s[1] for s in scans], dtype=np.float32),
+            t_ns=scan_t_ns,
+            ranges_m=scan_ranges,
             angle_min_rad=a0,
             angle_increment_rad=inc,
             range_min_m=rmin,
@@ -303,7 +313,8 @@ def import_rosbag1(
     tr = np.array(truth, dtype=np.float64).reshape(-1, 4)
     grid = load_map(map_path) if map_path is not None else None
     inputs = [input_record("bag", path)] + ([input_record("map", map_path)] if map_path is not None else [])
-    opts = {"scan_topic": scan_t, "odom_topic": odom_t, "sonar_topic": sonar_t, "truth_topic": truth_t}
+    opts = {"scan_topic": scan_t, "odom_topic": odom_t, "sonar_topic": sonar_t, "truth_topic": truth_t,
+            "odometry_lag": odometry_lag}
     metadata = {
         "source_format": "rosbag1",
         "importer_version": IMPORTER_VERSION,
@@ -313,6 +324,7 @@ def import_rosbag1(
         "sensor": "laser" if scan_series is not None else "sonar",
         "base_frame": base,
         "mounts_missing": json.dumps(sorted(missing), separators=(",", ":")),
+        **lag_meta,
     }
     if truth_t is not None:
         metadata["truth_source"] = f"{truth_t} of the bag"
