@@ -174,22 +174,15 @@ def lag_warning(lag_s: float) -> str:
 
 
 def odometry_clock(
-    odometry_lag: str | float,
-    scan_t_ns: np.ndarray,
-    ranges_m: np.ndarray,
-    angle_min_rad: float,
-    angle_increment_rad: float,
-    max_range_m: float,
-    odom_t_ns: np.ndarray,
-    odom_yaw_rad: np.ndarray,
+    odometry_lag: str | float, scan: LaserSeries, odom_t_ns: np.ndarray, odom_yaw_rad: np.ndarray
 ) -> tuple[float, dict[str, str]]:
     """The lag [s] to correct the odometry's stamps by (``odometry_lag``: auto, off or seconds) and the
     metadata that records it (``odometry_lag_s``; with auto also what was measured). Both series sorted."""
     meta: dict[str, str] = {}
     lag_s = 0.0
     if odometry_lag == "auto":
-        est = estimate_odometry_lag(scan_t_ns, ranges_m, angle_min_rad, angle_increment_rad, max_range_m,
-                                    odom_t_ns, odom_yaw_rad)  # fmt: skip
+        est = estimate_odometry_lag(scan.t_ns, scan.ranges_m, scan.angle_min_rad, scan.angle_increment_rad,
+                                    scan.range_max_m, odom_t_ns, odom_yaw_rad)  # fmt: skip
         if est is not None:
             meta = {"odometry_lag_measured_s": repr(est.lag_s), "odometry_lag_pairs": str(est.pairs)}
             lag_s = est.lag_s if abs(est.lag_s) >= LAG_MIN_S else 0.0
@@ -256,9 +249,17 @@ def import_carmen(
     scan_t = scans.t_ns[s_order]
     ranges = scans.ranges_m[s_order]
     robot_pose = scans.robot_pose[s_order]
-    lag_s, lag_meta = odometry_clock(odometry_lag, scan_t, ranges, scans.angle_min_rad,
-                                     scans.angle_increment_rad, scans.max_range_m, odom_t,
-                                     odom_pose[:, 2])  # fmt: skip
+    mount = raw.laser_mount(laser)
+    laser_series = LaserSeries(
+        t_ns=scan_t,
+        ranges_m=ranges,
+        angle_min_rad=scans.angle_min_rad,
+        angle_increment_rad=scans.angle_increment_rad,
+        range_min_m=0.0,
+        range_max_m=scans.max_range_m,
+        mount=mount,
+    )
+    lag_s, lag_meta = odometry_clock(odometry_lag, laser_series, odom_t, odom_pose[:, 2])
     if lag_s:
         # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
         odom_t = odom_t - int(round(lag_s * 1e9))
@@ -270,7 +271,6 @@ def import_carmen(
         repaired = _interp_pose(scan_t, odom_t, odom_pose)[:, :2]
         robot_pose = robot_pose.copy()
         robot_pose[:, :2] += repaired - _interp_pose(scan_t, odom_t, logged_pose)[:, :2]
-    mount = raw.laser_mount(laser)
 
     gt_t = np.zeros(0, dtype=np.int64)
     gt_pose = np.zeros((0, 3))
@@ -349,15 +349,7 @@ def import_carmen(
         )
         sensor = sfl.SENSOR_DESCRIPTION
     else:
-        scan_series = LaserSeries(
-            t_ns=scan_t,
-            ranges_m=ranges,
-            angle_min_rad=scans.angle_min_rad,
-            angle_increment_rad=scans.angle_increment_rad,
-            range_min_m=0.0,
-            range_max_m=scans.max_range_m,
-            mount=mount,
-        )
+        scan_series = laser_series
         sensor = f"laser ({scans.line_type}, {scans.n_beams} beams)"
 
     options = {

@@ -251,21 +251,18 @@ def import_rosbag1(
         scans.sort(key=lambda s: s[0])
         a0, inc, rmin, rmax = scan_geom
         m = mounts.get(scan_frame, np.zeros(3))
-        scan_t_ns = np.array([s[0] for s in scans], dtype=np.int64)
-        scan_ranges = np.array([s[1] for s in scans], dtype=np.float32)
-        lag_s, lag_meta = odometry_clock(odometry_lag, scan_t_ns, scan_ranges, a0, inc, rmax, odom_t_ns,
-                                         oda[:, 2])  # fmt: skip
-        if lag_s:  # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
-            odom_t_ns = odom_t_ns - int(round(lag_s * 1e9))
         scan_series = LaserSeries(
-            t_ns=scan_t_ns,
-            ranges_m=scan_ranges,
+            t_ns=np.array([s[0] for s in scans], dtype=np.int64),
+            ranges_m=np.array([s[1] for s in scans], dtype=np.float32),
             angle_min_rad=a0,
             angle_increment_rad=inc,
             range_min_m=rmin,
             range_max_m=rmax,
             mount=(float(m[0]), float(m[1]), float(m[2])),
         )
+        lag_s, lag_meta = odometry_clock(odometry_lag, scan_series, odom_t_ns, oda[:, 2])
+        if lag_s:  # the odometry stamped t + lag describes the robot at the scans' t: stamp it t
+            odom_t_ns = odom_t_ns - int(round(lag_s * 1e9))
     sonar_series = None
     if sonar_rows and sonar_geom is not None:
         names = sorted({r[1] for r in sonar_rows})
