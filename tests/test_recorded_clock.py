@@ -132,15 +132,15 @@ def test_scan_rotations_recover_a_known_turn() -> None:
     np.testing.assert_allclose(np.degrees(got), turns, atol=0.2)
 
 
-def _turning_clf(tmp: Path, lag_s: float) -> Path:
+def _turning_clf(tmp: Path, lag_s: float, t0: float = 1000.0) -> Path:
     scan_t, ranges, odom_t, odom_yaw = _series(lag_s)
     lines = ["PARAM robot_frontlaser_offset 0.0 nohost 0", "PARAM robot_front_laser_max 40.0 nohost 0"]
-    events = [(t, odom_line(*ROBOT_XY, float(th), f"{1000 + t:.6f}"))
+    events = [(t, odom_line(*ROBOT_XY, float(th), f"{t0 + t:.6f}"))
               for t, th in zip(odom_t, odom_yaw, strict=True)]  # fmt: skip
     scan_yaw = np.interp(scan_t, odom_t, odom_yaw)
     for t, r, th in zip(scan_t, ranges, scan_yaw, strict=True):
         pose = (*ROBOT_XY, float(th))
-        events.append((t, flaser_line(r, pose, pose, f"{1000 + t:.6f}")))
+        events.append((t, flaser_line(r, pose, pose, f"{t0 + t:.6f}")))
     events.sort(key=lambda e: e[0])
     p = tmp / "turning.clf"
     p.write_text("\n".join(lines + [e[1] for e in events]) + "\n")
@@ -181,6 +181,16 @@ def test_a_bad_odometry_lag_is_one_line(tmp_path: Path, runner, value: str) -> N
     assert res.exit_code == 2
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--odometry-lag" in lines[0] and "auto, off or a lag" in lines[0]
+    assert not out.exists()
+
+
+def test_a_lag_before_the_clocks_zero_is_refused(tmp_path: Path, runner) -> None:  # type: ignore[no-untyped-def]
+    raw = _turning_clf(tmp_path, 0.0, t0=0.0)
+    out = tmp_path / "run.mcap"
+    res = runner.invoke(cli, ["import", "carmen", str(raw), "--odometry-lag", "0.5", "-o", str(out)])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--odometry-lag" in lines[0] and "before the clock's zero" in lines[0]
     assert not out.exists()
 
 

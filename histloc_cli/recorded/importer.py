@@ -188,6 +188,15 @@ def odometry_clock(
             lag_s = est.lag_s if abs(est.lag_s) >= LAG_MIN_S else 0.0
     elif not isinstance(odometry_lag, str):
         lag_s = float(odometry_lag)
+    if lag_s > 0 and odom_t_ns.size and int(odom_t_ns[0]) - int(round(lag_s * 1e9)) < 0:
+        # stamps near the clock's zero, as a synthetic log's: re-stamped they would precede it (MCAP log
+        # times are unsigned)
+        if odometry_lag != "auto":
+            raise InputError(
+                f"a lag of {lag_s:g} s would stamp the first odometry message before the clock's zero",
+                field="--odometry-lag",
+            )
+        lag_s = 0.0  # measured: the odometry is kept as logged
     meta["odometry_lag_s"] = repr(float(lag_s))
     return lag_s, meta
 
