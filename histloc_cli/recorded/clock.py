@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from histloc_cli.recorded.truth import wrap
+
 BINS = 720  # direction histogram bins over 180 deg (0.25 deg)
 SMOOTH_DEG = 1.0  # Gaussian smoothing of the histograms
 SEGMENT_MIN_M, SEGMENT_MAX_M = 0.02, 0.5  # a segment between neighbouring end points on one surface
@@ -90,7 +92,7 @@ def scan_rotations(
     bins = np.arange(BINS)
     shift = np.where(bins > BINS // 2, bins - BINS, bins) * step
     rot = -shift  # the robot turns opposite to what it sees
-    d = np.mod(rot[None, :] - np.asarray(predicted_rad)[:, None] + math.pi, 2 * math.pi) - math.pi
+    d = wrap(rot[None, :] - np.asarray(predicted_rad)[:, None])
     masked = np.where(np.abs(d) <= math.radians(window_deg), corr, -np.inf)
     k = np.argmax(masked, axis=1)
     rows = np.arange(len(k))
@@ -146,7 +148,7 @@ def estimate_odometry_lag(
     costs = np.empty(lags.size)
     for q, lag in enumerate(lags):
         turn = np.interp(sj + lag, o_s, oy) - np.interp(si + lag, o_s, oy)
-        e = np.abs(np.degrees(np.angle(np.exp(1j * (turn - rot)))))
+        e = np.abs(np.degrees(wrap(turn - rot)))
         costs[q] = float(np.mean(np.where(e < HUBER_DEG, 0.5 * e**2, HUBER_DEG * (e - 0.5 * HUBER_DEG))))
     zero = int(np.argmin(np.abs(lags)))
     best = int(np.argmin(costs))
