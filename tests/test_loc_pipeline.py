@@ -460,7 +460,9 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
     """scenarios/paper_office_nocompass.yaml, seed 10: the simulated sonar ring's end points fit the map
     worse than the recorded logs' pseudo-sonars, so at missed histogram gates a correct track's fit score
     sat just under fit.monitor_hold_score (0.18-0.20) and the track was sent back to the global search
-    at 0.08-0.15 m error (measured: twice; four times before structure.branch_separation_deg 10). Held
+    at 0.08-0.15 m error (measured: once; twice before structure.lost_search_gate_deg, after which the
+    search that follows the first drop keeps the heading; four times before structure.branch_separation_deg
+    10). Held
     to 0.6 x the log's own reference (the median fit of its sure tracks, about 0.26 here) instead, the
     track is kept (measured: no such drop)."""
     from histloc_cli.scenario import load_scenario
@@ -471,7 +473,7 @@ def test_fit_reference_keeps_correct_tracks_of_a_worse_fitting_sensor() -> None:
         "reference": "fit: {monitor_hold_margin: null}",
         "absolute": "fit: {monitor_hold_ratio: null, monitor_hold_margin: null}",
     })
-    assert out["reference"][2] == 0 and out["absolute"][2] >= 2
+    assert out["reference"][2] == 0 and out["absolute"][2] >= 1
     m = out["reference"][1]
     assert m["converged"] and m["position_rmse_converged_m"] < 0.15
     assert m["confidently_wrong_s"] == 0.0

@@ -167,3 +167,28 @@ def test_compass_log_takes_no_heading_hypotheses(smoke_grid) -> None:  # type: i
     out = localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
     assert "heading_source" not in out.metadata
     assert int(out.diag_n_hypotheses.max()) <= LocalizerConfig().hypotheses.max_hypotheses
+
+
+def test_lost_track_searches_with_the_tracking_gate(smoke_grid) -> None:  # type: ignore[no-untyped-def]
+    """structure.lost_search_gate_deg: a structural heading 20 deg off theta_bar is followed by a fresh
+    search (search_gate_deg 30), not by one that began with a lost sure track (8), nor while tracking; with
+    the setting null the lost track's search takes the wide gate again."""
+    from histloc_cli.localize.hybrid_map import build_hybrid_map
+    from histloc_cli.localize.pipeline import MODE_GLOBAL, MODE_TRACKING, _Replay
+
+    rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=1)
+    inp = _without_compass(rec, turn_rad=0.0, shift=(0.0, 0.0))
+    for cfg_text, lost_ok in (("{}", False), ("structure: {lost_search_gate_deg: null}", True)):
+        cfg = parse_localizer_config(cfg_text)
+        with pytest.warns(UserWarning, match="no compass"):
+            rep = _Replay(inp, cfg, build_hybrid_map(inp.grid, cfg))
+        odo = np.array([0.0, 0.0, 0.0])
+        theta_bar = math.radians(10.0)
+        offsets = [(math.radians(30.0), 1.0)]  # candidates at 30 + k 90 deg: the nearest is 20 deg away
+        reading, ok = rep.heading_reading(None, offsets, theta_bar, odo, MODE_GLOBAL)
+        assert ok and math.degrees(reading) == pytest.approx(30.0)
+        assert rep.heading_reading(None, offsets, theta_bar, odo, MODE_GLOBAL, True)[1] is lost_ok
+        assert rep.heading_reading(None, offsets, theta_bar, odo, MODE_TRACKING)[1] is False
+        # within 8 deg the lost track's search follows the structure as a tracked heading does
+        near = [(math.radians(15.0), 1.0)]
+        assert rep.heading_reading(None, near, theta_bar, odo, MODE_GLOBAL, True)[1] is True

@@ -378,6 +378,12 @@ class StructureConfig(_Model):
     # while searching globally a heading hypothesis follows its nearest structural heading within this wider
     # gate (an early reading from few walls may be off by 10-20 deg; a tracked heading must not jump)
     search_gate_deg: PosFloat = 30.0
+    # a heading hypothesis whose track was lost searches with this gate instead (None: search_gate_deg): its
+    # heading was right a moment ago, and the stretch that made the track fail is often one whose walls give
+    # wrong structural headings (Intel pseudo-sonar, log 369-412 s: every candidate 20-55 deg off the truth
+    # for 40 s while the robot drove straight; with the wide gate the lost hypothesis followed them 45 deg
+    # off within 12 s and the place was lost). The other headings have hypotheses of their own.
+    lost_search_gate_deg: PosFloat | None = 8.0
     # the accepted structural heading is the measurement of eq. 8 with this K (theta = reading +
     # K (theta_bar - reading)), in every mode; the OVT then refines it while tracking. paper_office without
     # a compass, seeds 1-6 (bench/sweep_localize.py): K 0.7 converged 4/6 (RMSE after convergence median

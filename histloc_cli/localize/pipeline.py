@@ -272,6 +272,10 @@ class _Localizer:
         self.refused_travel_m = 0.0
         self.compass_distrusted = False
         self.lost_track = False  # tracking dropped back to the global search in the last update
+        # searching globally since a track that had been reported as sure (level OK) was lost
+        # (structure.lost_search_gate_deg); whether this track has been reported as sure
+        self.searching_lost = False
+        self.track_reported_ok = False
         self.heading_filter: HeadingFilter | None = None  # structure.filter: the tracked heading's belief
         self.n_false_alarms = 0  # failed gates overruled by the exit challenger
         self.challenge_count = 0
@@ -878,6 +882,7 @@ class _Localizer:
         if self.unique_count >= hc.unique_updates and self.travel_since_global_m >= hc.unique_min_travel_m:
             # the pose is uniquely determined: keep only the cube P around the estimate
             self.mode = MODE_TRACKING
+            self.searching_lost = self.track_reported_ok = False
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
@@ -1317,7 +1322,8 @@ class _Replay:
             loc.travel_since_global_m += self.cfg.fit.turn_travel_m_per_rad * abs(motion.dth)
 
         compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
-        reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode)
+        reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode,
+                                                   loc.searching_lost)  # fmt: skip
         if compass is not None and self.structure is None:
             self.judge_compass(loc, compass_ok, motion.dist)
         hf = self.predict_heading_filter(loc, motion)
@@ -1419,6 +1425,7 @@ class _Replay:
             loc.challenge(hx, hy)
         if was == MODE_TRACKING and loc.mode == MODE_GLOBAL:
             loc.lost_track = True
+            loc.searching_lost = loc.track_reported_ok
         if have_data:
             loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
         return seen
@@ -1544,11 +1551,12 @@ class _Replay:
         theta_bar: float,
         odo: np.ndarray,
         mode: str,
+        searching_lost: bool = False,
     ) -> tuple[float | None, bool]:
         """The absolute heading measurement of this update [rad] and whether it is used: the compass (per
         ``local_grid.heading_source``, gated against eq. 7's theta_bar in ``auto``), or without one the
         structural heading nearest theta_bar, gated by ``structure.gate_deg`` (``search_gate_deg`` while
-        searching globally)."""
+        searching globally, ``lost_search_gate_deg`` while the search began with a lost track)."""
         hs = self.cfg.local_grid.heading_source
         if self.structure is None:
             if compass is None:
@@ -1565,7 +1573,13 @@ class _Replay:
         yaw = float(odo[2])
         cands = [h for h, _ in _structural_headings(offsets, yaw)]
         sc = self.cfg.structure
-        gate = math.radians(sc.gate_deg if mode == MODE_TRACKING else sc.search_gate_deg)
+        if mode == MODE_TRACKING:
+            gate_deg = sc.gate_deg
+        elif searching_lost and sc.lost_search_gate_deg is not None:
+            gate_deg = sc.lost_search_gate_deg
+        else:
+            gate_deg = sc.search_gate_deg
+        gate = math.radians(gate_deg)
         nearest = min(cands, key=lambda c: abs(_wrap(c - theta_bar)))
         reading = theta_bar + _wrap(nearest - theta_bar)
         return reading, abs(reading - theta_bar) <= gate
@@ -1751,6 +1765,7 @@ class _Replay:
             m = loc.fit_margin_ema
             unsure = unsure or (m is not None and m < loc.margin_after)
         self.diag_level[k] = 1 if unsure else 0
+        loc.track_reported_ok = loc.track_reported_ok or (mode == MODE_TRACKING and not unsure)
         if self.last_sure and loc.fit_reference is not None and loc.fit_score is not None:
             loc.fit_reference.add(loc.fit_score)  # a sure track: the log's reference (fit.monitor_hold_*)
         self.diag_mode.append(mode)
