@@ -192,3 +192,29 @@ def test_lost_track_searches_with_the_tracking_gate(smoke_grid) -> None:  # type
         # within 8 deg the lost track's search follows the structure as a tracked heading does
         near = [(math.radians(15.0), 1.0)]
         assert rep.heading_reading(None, near, theta_bar, odo, MODE_GLOBAL, True)[1] is True
+
+
+@pytest.mark.parametrize(("lost", "eps"), [(True, 0.05), (True, None), (False, 0.05)])
+def test_lost_sure_track_keeps_its_heading_weight(smoke_grid, lost: bool, eps: float | None) -> None:  # type: ignore[no-untyped-def]
+    """structure.lost_new_weight: when a sure track is lost the new heading hypotheses share eps and the lost
+    one keeps 1 - eps; a track never reported sure (or the setting null) gives every heading equal weight."""
+    from histloc_cli.localize.hybrid_map import build_hybrid_map
+    from histloc_cli.localize.pipeline import MODE_GLOBAL, _Replay
+
+    rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=1)
+    inp = _without_compass(rec, turn_rad=0.0, shift=(0.0, 0.0))
+    cfg = parse_localizer_config("{}" if eps is not None else "structure: {lost_new_weight: null}")
+    with pytest.warns(UserWarning, match="no compass"):
+        rep = _Replay(inp, cfg, build_hybrid_map(inp.grid, cfg))
+    b = rep.branches[0]
+    b.mode, b.searching_lost, b.log_w = MODE_GLOBAL, lost, 0.0
+    b.hyps.add(np.array([[2.0, 3.0]]), np.zeros(1), sigma_m=0.3)
+    rep.n_spawns = 1  # not the first spawn: the lost hypothesis stays
+    b.theta_hat = float(rep.odo_upd[0][2]) + math.radians(90.0)  # 50 deg from both candidates
+    rep.spawn_heading_hypotheses(0, [(math.radians(40.0), 1.0)])  # headings yaw_odom + 40 and + 220 deg
+    w = np.exp([br.log_w for br in rep.branches])
+    assert rep.branches[0] is b and len(rep.branches) == 3 and w.sum() == pytest.approx(1.0)
+    if lost and eps is not None:
+        assert w[0] == pytest.approx(1.0 - eps) and w[1:] == pytest.approx(eps / 2)
+    else:
+        assert w == pytest.approx(1.0 / 3.0)

@@ -384,6 +384,10 @@ class StructureConfig(_Model):
     # for 40 s while the robot drove straight; with the wide gate the lost hypothesis followed them 45 deg
     # off within 12 s and the place was lost). The other headings have hypotheses of their own.
     lost_search_gate_deg: PosFloat | None = 8.0
+    # the heading hypotheses made when such a track is lost share this weight, and the lost one keeps the
+    # rest: eq. 1's initialization prior epsilon, for the heading (None: all at equal weight, so the lost
+    # heading starts at 1 / (n + 1), and a far place of another heading often outweighed it for seconds)
+    lost_new_weight: OpenProb | None = 0.05
     # the accepted structural heading is the measurement of eq. 8 with this K (theta = reading +
     # K (theta_bar - reading)), in every mode; the OVT then refines it while tracking. paper_office without
     # a compass, seeds 1-6 (bench/sweep_localize.py): K 0.7 converged 4/6 (RMSE after convergence median

@@ -1226,6 +1226,15 @@ class _Replay:
             if any(abs(_wrap(theta - b.theta_hat)) < sep for b in new):
                 continue
             new.append(self.branches[0].branch(theta, var, w0))
+        eps = self.cfg.structure.lost_new_weight
+        if eps is not None and len(new) > len(keep) and any(b.searching_lost for b in keep):
+            # a sure track was lost: its heading keeps the weight 1 - eps, the new ones share eps (the
+            # initialization prior of eq. 1's hypotheses, for the heading)
+            for b in keep:
+                b.log_w += math.log(1.0 - eps)
+            share = math.log(eps / (len(new) - len(keep)))
+            for b in new[len(keep):]:
+                b.log_w = w0 + share
         self.branches = new
         self._normalize_branch_weights()
         self.spawn_pending = False
