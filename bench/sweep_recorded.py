@@ -8,6 +8,7 @@ Usage (from the repository root)::
         [--starts 0,250,...] [--duration 150] [--variant NAME:key=value,key=value ...]
     .venv/bin/python bench/sweep_recorded.py rank --dataset intel [--variant ...]
     .venv/bin/python bench/sweep_recorded.py margin --dataset intel [--offset 0 1 2 5]
+    .venv/bin/python bench/sweep_recorded.py scene --dataset intel --starts 365 --duration 15 --out hall.png
 
 * ``windows``: each start time replays ``--duration`` seconds (the localizer is told nothing of the start);
   per window the held lock (metrics.held_lock_index: error < 0.5 m, then < 1 m for the next 10 m of
@@ -22,6 +23,8 @@ Usage (from the repository root)::
   at the true position and scored in the likelihood field for rotations of -15..+15 deg: where the summed
   log-likelihood peaks and how the single updates' best rotations spread (the heading filter's evidence,
   ``structure.filter``, without the tracking's errors). ``--log PATH`` takes any log with a truth instead.
+* ``scene``: the readings of log time [first of ``--starts``, + ``--duration``] placed at the true poses over
+  the map, coloured by time, with the true path (``--out`` PNG): where the data and the map disagree.
 * ``margin``: the tracking challenger's smoothed margin (gating.challenge_*) at the true pose and at
   poses ``--offset`` metres off.
 
@@ -370,10 +373,55 @@ def run_endpoints(args: argparse.Namespace) -> None:
           f"{np.percentile(b, 90):+.1f} deg")
 
 
+def run_scene(args: argparse.Namespace) -> None:
+    """The readings of log time [--starts, --starts + --duration] s placed at the true poses over the map
+    (colour: time), with the true path: where the data and the map disagree."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = imported(args.dataset, sonar=args.sonar)
+    gt_t, gt = truth_of(path)
+    inp = read_inputs(path, LocalizerConfig())
+    a = int(gt_t[0] + float(args.starts.split(",")[0]) * 1e9)
+    b = a + int(args.duration * 1e9)
+    sel = (inp.reading_t_ns >= a) & (inp.reading_t_ns < b)
+    rng = inp.reading_range_m[sel]
+    echo = np.isfinite(rng) & (rng < inp.reading_range_max_m[sel] * 0.999)
+    t, mount, rng = inp.reading_t_ns[sel][echo], inp.reading_mount[sel][echo], rng[echo]
+    tr = truth_at(t, gt_t, gt)
+    c, s_ = np.cos(tr[:, 2]), np.sin(tr[:, 2])
+    sx = tr[:, 0] + c * mount[:, 0] - s_ * mount[:, 1]
+    sy = tr[:, 1] + s_ * mount[:, 0] + c * mount[:, 1]
+    ex, ey = sx + rng * np.cos(tr[:, 2] + mount[:, 2]), sy + rng * np.sin(tr[:, 2] + mount[:, 2])
+    g = inp.grid
+    occ = np.asarray(g.occupancy)
+    extent = (g.origin_x_m, g.origin_x_m + occ.shape[1] * g.resolution_m,
+              g.origin_y_m, g.origin_y_m + occ.shape[0] * g.resolution_m)  # fmt: skip
+    fig, ax = plt.subplots(figsize=(8, 8))
+    ax.imshow(occ, origin="lower", extent=extent, cmap="Greys", vmin=-1, vmax=100)
+    dots = ax.scatter(ex, ey, s=3, c=(t - a) / 1e9, cmap="viridis")
+    path_t = truth_at(np.arange(a, b, 100_000_000), gt_t, gt)
+    ax.plot(path_t[:, 0], path_t[:, 1], "r-", lw=1, label="true path")
+    ax.plot(path_t[0, 0], path_t[0, 1], "ro")
+    ax.set_xlim(min(ex.min(), path_t[:, 0].min()) - 1, max(ex.max(), path_t[:, 0].max()) + 1)
+    ax.set_ylim(min(ey.min(), path_t[:, 1].min()) - 1, max(ey.max(), path_t[:, 1].max()) + 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m], frame map")
+    ax.set_ylabel("y [m]")
+    fig.colorbar(dots, label=f"s after {(a - gt_t[0]) / 1e9:g} s of the log")
+    ax.set_title(f"{args.dataset}{' pseudo-sonar' if args.sonar else ' laser'}: readings at the true poses")
+    ax.legend(loc="upper right")
+    fig.savefig(args.out, dpi=90)
+    print(f"{args.out}: {ex.size} end points of {args.dataset} from {(a - gt_t[0]) / 1e9:g} s for "
+          f"{args.duration:g} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("analysis",
-                    choices=["windows", "rank", "margin", "structure", "drift", "motion", "endpoints"])
+    analyses = ["windows", "rank", "margin", "structure", "drift", "motion", "endpoints", "scene"]
+    ap.add_argument("analysis", choices=analyses)
     ap.add_argument("--log", help="endpoints: any log with a truth and no compass instead of --dataset")
     ap.add_argument("--dataset", choices=sorted(DATASETS), default="intel")
     ap.add_argument("--sonar", action="store_true", help="the pseudo-sonar import (8 front sonars)")
@@ -385,9 +433,10 @@ def main() -> None:
     ap.add_argument("--variant", action="append")
     ap.add_argument("--every", type=int, default=40, help="rank / margin: every N-th update")
     ap.add_argument("--offset", type=float, nargs="*", default=[0.0, 1.0, 2.0, 5.0])
+    ap.add_argument("--out", default="scene.png", help="scene: the figure (PNG)")
     args = ap.parse_args()
     runs = {"windows": run_windows, "rank": run_rank, "margin": run_margin, "structure": run_structure,
-            "drift": run_drift, "motion": run_motion, "endpoints": run_endpoints}
+            "drift": run_drift, "motion": run_motion, "endpoints": run_endpoints, "scene": run_scene}
     runs[args.analysis](args)
 
 
