@@ -495,23 +495,32 @@ def test_intel_slice_new_laser_track_must_beat_far_places(
 
 
 def test_intel_slice_track_travel_and_jump_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -> None:
-    """fit.ok_track_travel_m_no_compass and fit.jump_m on the Intel laser slice (no compass): a track is OK
-    only once the robot has travelled that far since the switch to tracking, or since the tracked position
-    last jumped against the odometry. Both change the level only: the same estimates without them and with
-    a jump bound every update's correction exceeds (then no track ever has its travel and nothing is OK).
-    Here with 1 m of travel."""
+    """fit.ok_track_travel_m_no_compass, fit.jump_m and fit.jump_ok_travel_m on the Intel laser slice (no
+    compass): a track is OK only once the robot has travelled that far since the switch to tracking, or
+    since the tracked position last jumped against the odometry (then fit.jump_ok_travel_m). They change
+    the level only: the same estimates without them and with a jump bound every update's correction
+    exceeds (then no track ever has its travel and nothing is OK). Here with 1 m of travel."""
     # the slice's only track travels 2.3 m: at the default 3 m nothing in it would be OK
     out = _laser_slice_runs(intel_slice, tmp_path, {
         "default": "fit: {ok_track_travel_m_no_compass: 1.0}",
         "off": "fit: {ok_track_travel_m_no_compass: null, jump_m: null}",
         "no jumps": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: null}",
-        "every jump": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 1.0e-9}"})  # fmt: skip
-    for name in ("off", "no jumps", "every jump"):
+        "every jump": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 1.0e-9}",
+        "short after jumps": "fit: {ok_track_travel_m_no_compass: 1.0, jump_ok_travel_m: null}",
+        "jumps at 5 cm": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 0.05, jump_ok_travel_m: null}",
+        "jumps at 5 cm, 6 m after": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 0.05}"})  # fmt: skip
+    for name in out:
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
     ok = {name: out[name].diag_level == 0 for name in out}
     assert ok["off"].sum() > 20 and ok["every jump"].sum() == 0
     # each rule only turns OK into WARN
     assert not np.any(ok["default"] & ~ok["no jumps"]) and not np.any(ok["no jumps"] & ~ok["off"])
+    assert not np.any(ok["default"] & ~ok["short after jumps"])
+    # fit.jump_ok_travel_m: after a jump the track needs 6 m, not the 1 m of a new one (the slice's track
+    # travels 2.3 m, so nothing after its jumps is OK)
+    assert int(out["jumps at 5 cm"].metadata["track_jumps"]) > 0
+    assert ok["jumps at 5 cm"].sum() > ok["jumps at 5 cm, 6 m after"].sum()
+    assert not np.any(ok["jumps at 5 cm, 6 m after"] & ~ok["jumps at 5 cm"])
     assert int(out["every jump"].metadata["track_jumps"]) > 10
     # the first OK update comes after the track's travel: odometry travel since the switch to tracking
     tracking = np.array([m == "tracking" for m in out["no jumps"].diag_mode])

@@ -581,6 +581,11 @@ class FitConfig(_Model):
     # rule. 0.8 m: pseudo-sonar Intel 34 s, Freiburg 079 3 s (0.5 m: 11 s, 2 s)
     jump_m: PosFloat | None = 0.5
     jump_window_s: PosFloat = 3.0
+    # after such a jump, the reported level only: WARN until the track has travelled this far since it (with
+    # or without a compass; None: only the rules above). 40 windows per log, level OK while more than 1 m off:
+    # pseudo-sonar Intel 11 -> 3 s in all (longest 8 -> 3 s), Freiburg 079 3 -> 3 s; estimates within 0.5 m
+    # at level OK 0.60 -> 0.59, 0.71 -> 0.70 (10 m: 0.57, 0.68); laser 0 s either way; simulated unchanged
+    jump_ok_travel_m: PosFloat | None = 6.0
     # fit.mode monitor without a compass: while tracking, the tracked pose's fitted rotation is Theta_M of
     # eq. 8 with this K where its fit is at least monitor_hold_score (1: off). Helps on the real pseudo-sonar
     # logs, hurts the simulated ones (docs/localizer.md "Odometry drift")

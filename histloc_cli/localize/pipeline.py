@@ -246,6 +246,7 @@ class _Localizer:
         # (stamp [ns], dx, dy) [m]; a jump beyond fit.jump_m makes the track new again for the level rules
         self.corrections: deque[tuple[int, float, float]] = deque()
         self.n_track_jumps = 0
+        self.jumped = False  # this track has jumped (fit.jump_ok_travel_m)
         self.monitor = FeasibilityMonitor(
             ratio=cfg.gating.feasible_ratio,
             length=cfg.gating.feasible_mean_updates,
@@ -753,6 +754,7 @@ class _Localizer:
             self.track_travel_m = 0.0
             self.corrections.clear()
             self.n_track_jumps += 1
+            self.jumped = True
 
     def margin_rule(self, *, after: bool = True) -> bool:
         """Whether a fit margin's level rule holds this update (fit.monitor_margin_*): the new-track rule
@@ -882,7 +884,7 @@ class _Localizer:
         if self.unique_count >= hc.unique_updates and self.travel_since_global_m >= hc.unique_min_travel_m:
             # the pose is uniquely determined: keep only the cube P around the estimate
             self.mode = MODE_TRACKING
-            self.searching_lost = self.track_reported_ok = False
+            self.searching_lost = self.track_reported_ok = self.jumped = False
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
@@ -1765,6 +1767,9 @@ class _Replay:
         ok_track = cfg.fit.ok_track_travel_m_no_compass
         if ok_track is not None and self.inputs.compass_t_ns.size == 0 and loc.track_travel_m < ok_track:
             unsure = True  # no compass: a track is not reported as sure before it has this travel behind it
+        jump_travel = cfg.fit.jump_ok_travel_m
+        if jump_travel is not None and loc.jumped and loc.track_travel_m < jump_travel:
+            unsure = True  # a track that jumped against the odometry: not reported as sure until it travelled
         if mode == MODE_TRACKING and loc.margin_near_bound is not None and loc.margin_rule():
             # nearer places (along a corridor) that fit the end points better: not reported as sure
             m = loc.fit_margin_near_ema
