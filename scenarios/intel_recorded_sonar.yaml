@@ -19,10 +19,12 @@ recorded:
   start_offsets_s: [0, 230, 460, 690, 920, 1150, 1380, 1610, 1840, 2070]   # seed s starts at offsets[s % 10]
 # The replay runs and is scored (the issue's targets and where each method stands: README, "Real
 # recorded logs"); run both methods with --method histloc,mcl.
-# The pseudo-sonar targets met so far are guarded (this machine, 2026-12-16: held lock within 30 m in 9 of
-# 10 windows (median 7.4 m), level OK while more than 1 m off 1.0 s median, 18 s max); the
-# tracking after the lock is not at its target yet (README).
+# The pseudo-sonar targets met so far are guarded (this machine, 2026-12-17: held lock within 30 m in 10 of
+# 10 windows, RMSE after the lock 0.17 m in the median window, level OK while more than 1 m off 0 s in every
+# window); per window the tracking after the lock is not at its target yet (README).
 expect:
   histloc.held_lock_distance_m.median: {max: 30.0}
+  histloc.position_rmse_after_lock_m.median: {max: 0.30}
   histloc.confidently_wrong_s.median: {max: 5.0}
+  histloc.confidently_wrong_s.max: {max: 2.0}
   odometry.position_rmse_m: {min: 0}

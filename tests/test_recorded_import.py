@@ -422,8 +422,8 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
     write_recorded(log, run)
     out = {}
     # the slice's track travels 2.3 m, less than a track needs without a compass to be OK
-    # (fit.ok_track_travel_m_no_compass): that rule is off here
-    t = "ok_track_travel_m_no_compass: null"
+    # (fit.ok_track_travel_m_no_compass_laser): that rule is off here
+    t = "ok_track_travel_m_no_compass_laser: null"
     variants = (("default", f"fit: {{{t}}}"), ("strict", f"fit: {{{t}, unsure_score: 1.0}}"),
                 ("off", f"fit: {{{t}, mode: 'off'}}"))  # fmt: skip
     for name, text in variants:
@@ -481,8 +481,8 @@ def test_intel_slice_new_laser_track_must_beat_far_places(
     """fit.laser_margin_unsure: over the first 10 m of a laser track the level is OK only once the tracked
     place fits the scan at least as well as every far place. It changes the level only: the same estimates
     without it and with a bound no track reaches (then no update of a track's first 10 m is OK). Without
-    the travel a track must have (fit.ok_track_travel_m_no_compass): the slice's track travels 2.3 m."""
-    t = "ok_track_travel_m_no_compass: null"
+    the travel a track must have (fit.ok_track_travel_m_no_compass_laser): the slice's track travels 2.3 m."""
+    t = "ok_track_travel_m_no_compass_laser: null"
     out = _laser_slice_runs(intel_slice, tmp_path, {
         "default": f"fit: {{{t}}}", "off": f"fit: {{{t}, laser_margin_unsure: null}}",
         "strict": f"fit: {{{t}, laser_margin_unsure: 5.0, laser_margin_track_m: 1000.0}}"})  # fmt: skip
@@ -495,20 +495,21 @@ def test_intel_slice_new_laser_track_must_beat_far_places(
 
 
 def test_intel_slice_track_travel_and_jump_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -> None:
-    """fit.ok_track_travel_m_no_compass, fit.jump_m and fit.jump_ok_travel_m on the Intel laser slice (no
-    compass): a track is OK only once the robot has travelled that far since the switch to tracking, or
+    """fit.ok_track_travel_m_no_compass_laser, fit.jump_m and fit.jump_ok_travel_m on the Intel laser slice
+    (no compass): a track is OK only once the robot has travelled that far since the switch to tracking, or
     since the tracked position last jumped against the odometry (then fit.jump_ok_travel_m). They change
     the level only: the same estimates without them and with a jump bound every update's correction
     exceeds (then no track ever has its travel and nothing is OK). Here with 1 m of travel."""
     # the slice's only track travels 2.3 m: at the default 3 m nothing in it would be OK
+    t = "ok_track_travel_m_no_compass_laser"
     out = _laser_slice_runs(intel_slice, tmp_path, {
-        "default": "fit: {ok_track_travel_m_no_compass: 1.0}",
-        "off": "fit: {ok_track_travel_m_no_compass: null, jump_m: null}",
-        "no jumps": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: null}",
-        "every jump": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 1.0e-9}",
-        "short after jumps": "fit: {ok_track_travel_m_no_compass: 1.0, jump_ok_travel_m: null}",
-        "jumps at 5 cm": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 0.05, jump_ok_travel_m: null}",
-        "jumps at 5 cm, 6 m after": "fit: {ok_track_travel_m_no_compass: 1.0, jump_m: 0.05}"})  # fmt: skip
+        "default": f"fit: {{{t}: 1.0}}",
+        "off": f"fit: {{{t}: null, jump_m: null}}",
+        "no jumps": f"fit: {{{t}: 1.0, jump_m: null}}",
+        "every jump": f"fit: {{{t}: 1.0, jump_m: 1.0e-9}}",
+        "short after jumps": f"fit: {{{t}: 1.0, jump_ok_travel_m: null}}",
+        "jumps at 5 cm": f"fit: {{{t}: 1.0, jump_m: 0.05, jump_ok_travel_m: null}}",
+        "jumps at 5 cm, 6 m after": f"fit: {{{t}: 1.0, jump_m: 0.05}}"})  # fmt: skip
     for name in out:
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
     ok = {name: out[name].diag_level == 0 for name in out}

@@ -1764,7 +1764,8 @@ class _Replay:
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
             unsure = True  # no compass: a track found over a short stretch is not reported as sure yet
-        ok_track = cfg.fit.ok_track_travel_m_no_compass
+        ok_track = (cfg.fit.ok_track_travel_m_no_compass_laser if self.fit_on
+                    else cfg.fit.ok_track_travel_m_no_compass)  # fmt: skip
         if ok_track is not None and self.inputs.compass_t_ns.size == 0 and loc.track_travel_m < ok_track:
             unsure = True  # no compass: a track is not reported as sure before it has this travel behind it
         jump_travel = cfg.fit.jump_ok_travel_m
