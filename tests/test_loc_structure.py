@@ -207,7 +207,7 @@ def test_lost_sure_track_keeps_its_heading_weight(smoke_grid, lost: bool, eps: f
     with pytest.warns(UserWarning, match="no compass"):
         rep = _Replay(inp, cfg, build_hybrid_map(inp.grid, cfg))
     b = rep.branches[0]
-    b.mode, b.searching_lost, b.log_w = MODE_GLOBAL, lost, 0.0
+    b.mode, b.track_reported_ok, b.log_w = MODE_GLOBAL, lost, 0.0  # searching since a (sure) track's loss
     b.hyps.add(np.array([[2.0, 3.0]]), np.zeros(1), sigma_m=0.3)
     rep.n_spawns = 1  # not the first spawn: the lost hypothesis stays
     b.theta_hat = float(rep.odo_upd[0][2]) + math.radians(90.0)  # 50 deg from both candidates

@@ -573,9 +573,10 @@ class FitConfig(_Model):
     # jump_m 0.5: pseudo-sonar Intel 79 -> 11 s, Freiburg 079 14 -> 2 s (estimates within 0.5 m at level OK
     # 0.63 -> 0.60, 0.72 -> 0.70); laser Intel 12 -> 0 s (0.90 -> 0.84); 3 m without the jump rule: 69 s,
     # 10 s, 3 s; 6 m 61 s (0.57); simulated (seeds 1-20) no change but kidnapping 15.0 -> 9.9 s
-    # (docs/localizer.md "A track's own travel, and jumps against the odometry"). A sonar log takes the first,
-    # a laser log (fit.mode on) the second: 4 m instead of 3 m, over the same 40 windows, pseudo-sonar Intel
-    # 3 -> 0 s, Freiburg 079 3 -> 1 s (0.59 -> 0.59, 0.70 -> 0.69), laser 0 -> 0 s but 0.84 -> 0.81 on Intel
+    # (docs/localizer.md "A track's own travel, and jumps against the odometry"). The second holds where the
+    # 2-D fit measures (fit.mode on: laser logs in auto), the first otherwise: 4 m instead of 3 m, over the
+    # same 40 windows, pseudo-sonar Intel 3 -> 0 s, Freiburg 079 3 -> 1 s (0.59 -> 0.59, 0.70 -> 0.69),
+    # laser 0 -> 0 s but 0.84 -> 0.81 on Intel
     ok_track_travel_m_no_compass: PosFloat | None = 4.0
     ok_track_travel_m_no_compass_laser: PosFloat | None = 3.0
     # a tracked position corrected against the odometry by more than jump_m within jump_window_s seconds

@@ -273,9 +273,8 @@ class _Localizer:
         self.refused_travel_m = 0.0
         self.compass_distrusted = False
         self.lost_track = False  # tracking dropped back to the global search in the last update
-        # searching globally since a track that had been reported as sure (level OK) was lost
-        # (structure.lost_search_gate_deg); whether this track has been reported as sure
-        self.searching_lost = False
+        # this track has been reported as sure (level OK); kept while the search after its loss goes on, where
+        # it selects structure.lost_search_gate_deg and structure.lost_new_weight
         self.track_reported_ok = False
         self.heading_filter: HeadingFilter | None = None  # structure.filter: the tracked heading's belief
         self.n_false_alarms = 0  # failed gates overruled by the exit challenger
@@ -884,7 +883,7 @@ class _Localizer:
         if self.unique_count >= hc.unique_updates and self.travel_since_global_m >= hc.unique_min_travel_m:
             # the pose is uniquely determined: keep only the cube P around the estimate
             self.mode = MODE_TRACKING
-            self.searching_lost = self.track_reported_ok = self.jumped = False
+            self.track_reported_ok = self.jumped = False
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
@@ -1229,7 +1228,7 @@ class _Replay:
                 continue
             new.append(self.branches[0].branch(theta, var, w0))
         eps = self.cfg.structure.lost_new_weight
-        if eps is not None and len(new) > len(keep) and any(b.searching_lost for b in keep):
+        if eps is not None and len(new) > len(keep) and any(b.track_reported_ok for b in keep):
             # a sure track was lost: its heading keeps the weight 1 - eps, the new ones share eps (the
             # initialization prior of eq. 1's hypotheses, for the heading)
             for b in keep:
@@ -1334,7 +1333,7 @@ class _Replay:
 
         compass = None if self.compass_upd is None else float(self.compass_upd[k])  # type: ignore[index]
         reading, compass_ok = self.heading_reading(compass, offsets, theta_bar, odo, loc.mode,
-                                                   loc.searching_lost)  # fmt: skip
+                                                   loc.track_reported_ok)  # fmt: skip
         if compass is not None and self.structure is None:
             self.judge_compass(loc, compass_ok, motion.dist)
         hf = self.predict_heading_filter(loc, motion)
@@ -1436,7 +1435,6 @@ class _Replay:
             loc.challenge(hx, hy)
         if was == MODE_TRACKING and loc.mode == MODE_GLOBAL:
             loc.lost_track = True
-            loc.searching_lost = loc.track_reported_ok
         if have_data:
             loc.check_unique(math.exp(loc.log_w) if len(self.branches) > 1 else 1.0)
         return seen
@@ -1562,12 +1560,12 @@ class _Replay:
         theta_bar: float,
         odo: np.ndarray,
         mode: str,
-        searching_lost: bool = False,
+        lost_sure_track: bool = False,
     ) -> tuple[float | None, bool]:
         """The absolute heading measurement of this update [rad] and whether it is used: the compass (per
         ``local_grid.heading_source``, gated against eq. 7's theta_bar in ``auto``), or without one the
         structural heading nearest theta_bar, gated by ``structure.gate_deg`` (``search_gate_deg`` while
-        searching globally, ``lost_search_gate_deg`` while the search began with a lost track)."""
+        searching globally, ``lost_search_gate_deg`` while the search began with a lost sure track)."""
         hs = self.cfg.local_grid.heading_source
         if self.structure is None:
             if compass is None:
@@ -1586,7 +1584,7 @@ class _Replay:
         sc = self.cfg.structure
         if mode == MODE_TRACKING:
             gate_deg = sc.gate_deg
-        elif searching_lost and sc.lost_search_gate_deg is not None:
+        elif lost_sure_track and sc.lost_search_gate_deg is not None:
             gate_deg = sc.lost_search_gate_deg
         else:
             gate_deg = sc.search_gate_deg
