@@ -508,8 +508,11 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     after 122 m). The tracked pose fits them far better than any far place of a fresh global step (0.73
     nats per end point) at 0.52 x the log's reference fit, so with fit.monitor_hold_margin 0 (and
     monitor_hold_margin_ratio 0.5) it is a false alarm and the track is kept (measured: converged after
-    8 m, no correct track left)."""
-    m = _kept_and_dropped("paper_office_nocompass", 14, "fit: {monitor_hold_margin: null}",
+    8 m, no correct track left). The counterfactual publishes the best hypothesis while searching
+    (output.switch_ratio null): with the default output rule its estimate stays on the dropped track and
+    converges after 8 m as well, though the track is still left (the search is the same)."""
+    m = _kept_and_dropped("paper_office_nocompass", 14,
+                          "fit: {monitor_hold_margin: null}\noutput: {switch_ratio: null}",
                           dropped_beyond_m=60.0)  # fmt: skip
     assert m["position_rmse_converged_m"] < 0.15
 

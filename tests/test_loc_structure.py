@@ -218,3 +218,47 @@ def test_lost_sure_track_keeps_its_heading_weight(smoke_grid, lost: bool, eps: f
         assert w[0] == pytest.approx(1.0 - eps) and w[1:] == pytest.approx(eps / 2)
     else:
         assert w == pytest.approx(1.0 / 3.0)
+
+
+@pytest.mark.parametrize("ratio", [10.0, 3.0, None])
+def test_estimate_while_searching_continues_the_lost_track(smoke_grid, ratio: float | None) -> None:  # type: ignore[no-untyped-def]
+    """output.switch_ratio: while searching after a track, the published estimate is the hypothesis that
+    continues the last published one until another is switch_ratio times as probable; then, and after a
+    move off it, the best one until the next track. None: always the best."""
+    from histloc_cli.localize.hybrid_map import build_hybrid_map
+    from histloc_cli.localize.pipeline import MODE_GLOBAL, MODE_NO_DATA, MODE_TRACKING, _Replay
+
+    rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=1)
+    inp = inputs_from_simulation(rec)
+    radius_m = 1.0 if ratio == 10.0 else 0.5
+    body = ("output: {switch_ratio: null}" if ratio is None else
+            f"output: {{switch_ratio: {ratio}, follow_radius_m: {radius_m}}}")  # fmt: skip
+    cfg = parse_localizer_config(body)
+    rep = _Replay(inp, cfg, build_hybrid_map(inp.grid, cfg))
+    radius = cfg.output.follow_radius_m
+    # the best far off; the continuing one; one farther off but within the radius; one at the place of the
+    # continuing one, more probable, but turned 90 deg (another heading hypothesis)
+    hp = np.array([[8.0, 2.0, 0.1], [2.0, 3.0, 0.2], [2.0 + 0.9 * radius, 3.0, 0.3], [2.0, 3.1, 1.8]])
+    assert rep.published_hypothesis(0, MODE_TRACKING, hp[:1], np.ones(1), 0, False) == 0
+    assert not rep.following  # a track never reported sure is not continued
+    assert rep.published_hypothesis(0, MODE_TRACKING, hp[:1], np.ones(1), 0, True) == 0
+    assert rep.following == (ratio is not None)
+    rep.pose[0] = (2.0, 3.0, 0.2)  # the last tracked estimate
+    # the best (index 0) is 4x as probable as the continuing one (index 1)
+    pr = np.array([0.8, 0.2, 0.1, 0.3])
+    got = rep.published_hypothesis(1, MODE_GLOBAL, hp, pr, 0)
+    assert got == (1 if ratio == 10.0 else 0)
+    assert rep.following == (ratio == 10.0)
+    if ratio == 10.0:
+        rep.pose[1] = hp[1]
+        assert rep.published_hypothesis(2, MODE_NO_DATA, hp, pr, 0) == 0  # no data: no search step
+        # the continuing hypothesis moved a little; the best is now 19x as probable: the estimate moves off
+        hp[1, 0] += 0.1
+        assert rep.published_hypothesis(2, MODE_GLOBAL, hp, np.array([0.95, 0.05, 0.0, 0.0]), 0) == 0
+        assert not rep.following
+        rep.pose[2] = hp[0]
+        assert rep.published_hypothesis(3, MODE_GLOBAL, hp, pr, 2) == 2  # and stays with the best
+        # no hypothesis near the last estimate: the best
+        assert rep.published_hypothesis(4, MODE_TRACKING, hp, pr, 0) == 0 and rep.following
+        rep.pose[4] = (5.0, 5.0, 0.0)
+        assert rep.published_hypothesis(5, MODE_GLOBAL, hp, pr, 0) == 0 and not rep.following

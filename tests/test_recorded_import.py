@@ -35,7 +35,8 @@ def intel_slice(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return _intel_slice(tmp_path_factory.mktemp("intel"), SLICE_S)
 
 
-def _intel_slice(out: Path, slice_s: float) -> tuple[Path, Path]:
+def _intel_slice(out: Path, slice_s: float, start_s: float = 0.0) -> tuple[Path, Path]:
+    """The Intel log's data lines from start_s to slice_s [s since its first line] (raw and corrected)."""
     raw_lines: list[str] = []
     t0 = None
     with bz2.open(INTEL / "intel.clf.bz2", "rt") as fh:
@@ -46,17 +47,23 @@ def _intel_slice(out: Path, slice_s: float) -> tuple[Path, Path]:
                 t0 = t if t0 is None else t0
                 if t - t0 > slice_s:
                     break
+                if t - t0 < start_s:
+                    continue
             raw_lines.append(line)
     cor_lines: list[str] = []
     with gzip.open(INTEL / "intel-corrected.log.gz", "rt") as fh:
         for line in fh:
             w = line.split()
-            if w and w[0] in ("ODOM", "FLASER", "NEFF") and len(w) > 3 and float(w[-3]) > slice_s:
+            data = w and w[0] in ("ODOM", "FLASER", "NEFF") and len(w) > 3
+            if data and float(w[-3]) > slice_s:
                 break
+            if data and float(w[-3]) < start_s:
+                continue
             cor_lines.append(line)
-    raw = out / f"intel{slice_s:g}.clf.bz2"
+    name = f"intel{slice_s:g}" if start_s == 0.0 else f"intel{start_s:g}-{slice_s:g}"
+    raw = out / f"{name}.clf.bz2"
     raw.write_bytes(bz2.compress("".join(raw_lines).encode()))
-    cor = out / f"intel{slice_s:g}-corrected.log.gz"
+    cor = out / f"{name}-corrected.log.gz"
     cor.write_bytes(gzip.compress("".join(cor_lines).encode(), mtime=0))
     return raw, cor
 
@@ -585,6 +592,44 @@ def test_intel_sonar_slice_margin_rule(tmp_path: Path) -> None:
     with pytest.warns(UserWarning, match="no compass"):
         turned = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
     assert not np.array_equal(turned.pose[:, 2], out["default"].pose[:, 2])
+
+
+def test_intel_sonar_slice_estimate_continues_the_lost_track(tmp_path: Path) -> None:
+    """output.switch_ratio on the real Intel log as pseudo-sonars, 230-420 s: the sure track is lost in the
+    hall at about 383 s among objects the map does not have. The search is the same with and without the
+    rule (hypotheses, probabilities, modes, levels); only the published point differs, only while
+    searching, and there it is a live hypothesis near the estimate before it. It stays on the lost track,
+    which is right (measured 0.23 m median), where the old rule published a far place (23 m)."""
+    from histloc_cli.localize import LocalizerConfig, localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = _intel_slice(tmp_path, 420.0, 230.0)
+    log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)
+    run = tmp_path / "slice.mcap"
+    write_recorded(log, run)
+    out = {}
+    for name, text in (("new", "{}"), ("old", "output: {switch_ratio: null}")):
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
+    new, old = out["new"], out["old"]
+    assert new.diag_mode == old.diag_mode
+    np.testing.assert_array_equal(new.diag_level, old.diag_level)
+    np.testing.assert_array_equal(new.hyp_offsets, old.hyp_offsets)
+    np.testing.assert_array_equal(new.hyp_pose, old.hyp_pose)
+    np.testing.assert_array_equal(new.hyp_prob, old.hyp_prob)
+    moved = np.flatnonzero(np.any(new.pose != old.pose, axis=1))
+    assert moved.size >= 5
+    radius = LocalizerConfig().output.follow_radius_m
+    for k in moved:
+        assert new.diag_mode[k] == "global" and new.diag_level[k] == 1
+        hyps = new.hyp_pose[new.hyp_offsets[k] : new.hyp_offsets[k + 1]]
+        assert np.any(np.all(hyps == new.pose[k], axis=1))
+        assert float(np.hypot(*(new.pose[k, :2] - new.pose[k - 1, :2]))) <= radius
+    gi = np.clip(np.searchsorted(log.gt_t_ns, new.pose_t_ns[moved]), 0, log.gt_t_ns.size - 1)
+    err_new = np.hypot(*(new.pose[moved, :2] - log.gt_pose[gi, :2]).T)
+    err_old = np.hypot(*(old.pose[moved, :2] - log.gt_pose[gi, :2]).T)
+    assert err_new.max() < 1.0 and np.median(err_old) > 5.0
 
 
 def test_intel_sonar_slice_reference_level_rule(tmp_path: Path) -> None:

@@ -642,6 +642,15 @@ class OutputConfig(_Model):
     belief_period_s: PeriodS = 1.0
     unsure_sigma_m: PosFloat = 0.5  # level WARN while the position std (largest axis) exceeds this
     snapshot_period_s: PeriodS = 5.0  # local grid and polar histogram snapshots (Fig. 1, 3)
+    # While searching after a track (tracking dropped back to the global search), the published estimate
+    # stays on the hypothesis that continues the last published one (the most probable within
+    # ``follow_radius_m`` and ``follow_heading_deg``) until another's probability is ``switch_ratio`` times
+    # its own; only then it moves to the most probable one (docs/localizer.md "The estimate while searching").
+    # The level is not touched (WARN while searching). None = the most probable hypothesis, every update.
+    switch_ratio: Annotated[float, Field(gt=1)] | None = 1000.0
+    follow_radius_m: PosFloat = 1.0
+    follow_heading_deg: Annotated[float, Field(gt=0, le=180)] = 30.0  # ... and within this of its heading
+    follow_sure_only: bool = True  # continue only a track that was reported sure (level OK) before its loss
 
 
 class LocalizerConfig(_Model):

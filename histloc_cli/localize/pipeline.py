@@ -1104,6 +1104,7 @@ class _Replay:
         self.belief_ns = int(round(cfg.output.belief_period_s * 1e9))
         self.snapshot_ns = int(round(cfg.output.snapshot_period_s * 1e9))
         self.first_tracking_update = -1
+        self.following = False  # the published estimate continues a lost track (published_hypothesis)
         self.n_total = 0
         self.n_compass_gated = 0  # heading_source auto: updates whose compass reading failed the gate
         self.drift_rad_per_m = 0.0  # odometry's heading drift per metre, learnt while tracking (drift_*)
@@ -1668,6 +1669,35 @@ class _Replay:
 
     # ------------------------------------------------------------------------------- outputs
 
+    def published_hypothesis(
+        self, k: int, mode: str, hp_all: np.ndarray, pr_all: np.ndarray, best_i: int, sure: bool = True
+    ) -> int:
+        """Which hypothesis of update k (rows of ``hp_all`` (H, 3), probabilities ``pr_all`` (H,), the most
+        probable heading's best at ``best_i``) is the published estimate: the best one, except while
+        searching after a track reported sure (``sure``; ``output.switch_ratio``). Then the estimate
+        continues the last published one: the most probable hypothesis within ``output.follow_radius_m``
+        and ``follow_heading_deg`` of it, of any heading hypothesis, until the best is ``switch_ratio``
+        times as probable. A search that moves off it publishes the best until the next track."""
+        ratio = self.cfg.output.switch_ratio
+        if mode == MODE_TRACKING:
+            self.following = ratio is not None and (sure or not self.cfg.output.follow_sure_only)
+            return best_i
+        if not self.following or ratio is None or mode != MODE_GLOBAL or k == 0:
+            return best_i
+        oc = self.cfg.output
+        prev = self.pose[k - 1]
+        d = np.hypot(hp_all[:, 0] - prev[0], hp_all[:, 1] - prev[1])
+        turn = np.abs((hp_all[:, 2] - prev[2] + math.pi) % (2.0 * math.pi) - math.pi)
+        near = np.flatnonzero((d <= oc.follow_radius_m) & (turn <= math.radians(oc.follow_heading_deg)))
+        if near.size == 0:
+            self.following = False
+            return best_i
+        j = int(near[np.argmax(pr_all[near])])
+        if pr_all[best_i] > ratio * pr_all[j]:
+            self.following = False
+            return best_i
+        return j
+
     def record_update(self, k: int, have_data: bool, seen: _Observation) -> None:
         """The outputs of update k: the most probable heading hypothesis's best position and heading, the
         covariance of the whole belief around it, every live hypothesis, diagnostics, belief and snapshots."""
@@ -1686,7 +1716,33 @@ class _Replay:
             xy, P = hyps.state.combined()
             p = hyps.p
             b = hyps.best()
-            d = xy - xy[b]
+            several = len(self.branches) > 1
+            hp_list, pr_list = [], []
+            best_i = b
+            if not several:  # one heading: its hypotheses as they are
+                hp = np.empty((len(hyps), 3))
+                hp[:, :2] = xy
+                hp[:, 2] = loc.theta_hat
+                hp_list.append(hp)
+                pr_list.append(p)
+            n_before = 0
+            for wb, other in zip(weights, self.branches if several else [], strict=False):
+                if not len(other.hyps):
+                    continue
+                if other is loc:
+                    best_i = n_before + b
+                oxy, _ = other.hyps.state.combined()
+                hp = np.empty((len(other.hyps), 3))
+                hp[:, :2] = oxy
+                hp[:, 2] = other.theta_hat
+                hp_list.append(hp)
+                pr_list.append(other.hyps.p * wb)
+                n_before += hp.shape[0]
+            hp_all = hp_list[0] if len(hp_list) == 1 else np.concatenate(hp_list)
+            pr_all = pr_list[0] if len(pr_list) == 1 else np.concatenate(pr_list)
+            j = self.published_hypothesis(k, loc.mode, hp_all, pr_all, best_i, loc.track_reported_ok)
+            centre = hp_all[j, :2]
+            d = xy - centre
             if len(hyps) == 1:  # what einsum gives for one term (0.0 + the product), without its set-up cost
                 cov_xy = 0.0 + p[0] * (P[0] + d[0, :, None] * d[0, None, :])
             else:
@@ -1696,36 +1752,20 @@ class _Replay:
                 # not unique yet: the fresh search's best alternative is part of the belief, weighted by
                 # its likelihood against the best hypothesis (logistic of the margin)
                 w_c = 1.0 / (1.0 + math.exp(min(c_margin, 50.0)))
-                dc = c_xy - xy[b]
+                dc = c_xy - centre
                 cov_xy = (1.0 - w_c) * cov_xy + w_c * np.outer(dc, dc)
-            several = len(self.branches) > 1
             if several:
                 cov_xy = weights[bi] * cov_xy
-            hp_list, pr_list = [], []
-            if not several:  # one heading: its hypotheses as they are
-                hp = np.empty((len(hyps), 3))
-                hp[:, :2] = xy
-                hp[:, 2] = loc.theta_hat
-                hp_list.append(hp)
-                pr_list.append(p)
             for wb, other in zip(weights, self.branches if several else [], strict=False):
-                if not len(other.hyps):
+                if other is loc or not len(other.hyps):
                     continue
+                # the other headings' hypotheses are part of the belief: their mass around the estimate
                 oxy, o_cov = other.hyps.state.combined()
-                hp = np.empty((len(other.hyps), 3))
-                hp[:, :2] = oxy
-                hp[:, 2] = other.theta_hat
-                hp_list.append(hp)
-                pr_list.append(other.hyps.p * wb)
-                if other is not loc:
-                    # the other headings' hypotheses are part of the belief: their mass around the estimate
-                    do = oxy - xy[b]
-                    cov_xy = cov_xy + np.einsum("h,hab->ab", other.hyps.p * wb,
-                                                o_cov + do[:, :, None] * do[:, None, :])  # fmt: skip
-            pose[k] = (xy[b, 0], xy[b, 1], loc.theta_hat)
+                do = oxy - centre
+                cov_xy = cov_xy + np.einsum("h,hab->ab", other.hyps.p * wb,
+                                            o_cov + do[:, :, None] * do[:, None, :])  # fmt: skip
+            pose[k] = hp_all[j]
             pose_cov[k, :2, :2] = cov_xy
-            hp_all = hp_list[0] if len(hp_list) == 1 else np.concatenate(hp_list)
-            pr_all = pr_list[0] if len(pr_list) == 1 else np.concatenate(pr_list)
             self.hyp_pose_list.append(hp_all)
             self.hyp_prob_list.append(pr_all)
             self.n_total += hp_all.shape[0]
