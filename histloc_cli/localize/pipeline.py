@@ -1699,7 +1699,8 @@ class _Replay:
         return j
 
     def record_update(self, k: int, have_data: bool, seen: _Observation) -> None:
-        """The outputs of update k: the most probable heading hypothesis's best position and heading, the
+        """The outputs of update k: the published position and heading (:meth:`published_hypothesis`: the
+        most probable heading hypothesis's best, or while searching the one continuing a lost track), the
         covariance of the whole belief around it, every live hypothesis, diagnostics, belief and snapshots."""
         cfg, hmap = self.cfg, self.hmap
         lg, oc = cfg.local_grid, cfg.orientation
@@ -1726,12 +1727,15 @@ class _Replay:
                 hp_list.append(hp)
                 pr_list.append(p)
             n_before = 0
+            others = []  # the other headings' (weight, probabilities, positions, covariances)
             for wb, other in zip(weights, self.branches if several else [], strict=False):
                 if not len(other.hyps):
                     continue
                 if other is loc:
                     best_i = n_before + b
-                oxy, _ = other.hyps.state.combined()
+                oxy, o_cov = other.hyps.state.combined()
+                if other is not loc:
+                    others.append((wb, other.hyps.p, oxy, o_cov))
                 hp = np.empty((len(other.hyps), 3))
                 hp[:, :2] = oxy
                 hp[:, 2] = other.theta_hat
@@ -1756,14 +1760,10 @@ class _Replay:
                 cov_xy = (1.0 - w_c) * cov_xy + w_c * np.outer(dc, dc)
             if several:
                 cov_xy = weights[bi] * cov_xy
-            for wb, other in zip(weights, self.branches if several else [], strict=False):
-                if other is loc or not len(other.hyps):
-                    continue
+            for wb, o_p, oxy, o_cov in others:
                 # the other headings' hypotheses are part of the belief: their mass around the estimate
-                oxy, o_cov = other.hyps.state.combined()
                 do = oxy - centre
-                cov_xy = cov_xy + np.einsum("h,hab->ab", other.hyps.p * wb,
-                                            o_cov + do[:, :, None] * do[:, None, :])  # fmt: skip
+                cov_xy = cov_xy + np.einsum("h,hab->ab", o_p * wb, o_cov + do[:, :, None] * do[:, None, :])
             pose[k] = hp_all[j]
             pose_cov[k, :2, :2] = cov_xy
             self.hyp_pose_list.append(hp_all)
