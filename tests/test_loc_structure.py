@@ -226,7 +226,7 @@ def test_estimate_while_searching_continues_the_lost_track(smoke_grid, ratio: fl
     continues the last published one until another is switch_ratio times as probable; then, and after a
     move off it, the best one until the next track. None: always the best."""
     from histloc_cli.localize.hybrid_map import build_hybrid_map
-    from histloc_cli.localize.pipeline import MODE_GLOBAL, MODE_NO_DATA, MODE_TRACKING, _Replay
+    from histloc_cli.localize.pipeline import MODE_GLOBAL, MODE_TRACKING, _Replay
 
     rec = naive_loc.synthetic_run(smoke_grid, ROUTE, seed=1)
     inp = inputs_from_simulation(rec)
@@ -246,19 +246,18 @@ def test_estimate_while_searching_continues_the_lost_track(smoke_grid, ratio: fl
     rep.pose[0] = (2.0, 3.0, 0.2)  # the last tracked estimate
     # the best (index 0) is 4x as probable as the continuing one (index 1)
     pr = np.array([0.8, 0.2, 0.1, 0.3])
-    got = rep.published_hypothesis(1, MODE_GLOBAL, hp, pr, 0)
+    got = rep.published_hypothesis(1, MODE_GLOBAL, hp, pr, 0, True)
     assert got == (1 if ratio == 10.0 else 0)
     assert rep.following == (ratio == 10.0)
     if ratio == 10.0:
         rep.pose[1] = hp[1]
-        assert rep.published_hypothesis(2, MODE_NO_DATA, hp, pr, 0) == 0  # no data: no search step
         # the continuing hypothesis moved a little; the best is now 19x as probable: the estimate moves off
         hp[1, 0] += 0.1
-        assert rep.published_hypothesis(2, MODE_GLOBAL, hp, np.array([0.95, 0.05, 0.0, 0.0]), 0) == 0
+        assert rep.published_hypothesis(2, MODE_GLOBAL, hp, np.array([0.95, 0.05, 0.0, 0.0]), 0, True) == 0
         assert not rep.following
         rep.pose[2] = hp[0]
-        assert rep.published_hypothesis(3, MODE_GLOBAL, hp, pr, 2) == 2  # and stays with the best
+        assert rep.published_hypothesis(3, MODE_GLOBAL, hp, pr, 2, True) == 2  # and stays with the best
         # no hypothesis near the last estimate: the best
-        assert rep.published_hypothesis(4, MODE_TRACKING, hp, pr, 0) == 0 and rep.following
+        assert rep.published_hypothesis(4, MODE_TRACKING, hp, pr, 0, True) == 0 and rep.following
         rep.pose[4] = (5.0, 5.0, 0.0)
-        assert rep.published_hypothesis(5, MODE_GLOBAL, hp, pr, 0) == 0 and not rep.following
+        assert rep.published_hypothesis(5, MODE_GLOBAL, hp, pr, 0, True) == 0 and not rep.following

@@ -1670,11 +1670,12 @@ class _Replay:
     # ------------------------------------------------------------------------------- outputs
 
     def published_hypothesis(
-        self, k: int, mode: str, hp_all: np.ndarray, pr_all: np.ndarray, best_i: int, sure: bool = True
+        self, k: int, mode: str, hp_all: np.ndarray, pr_all: np.ndarray, best_i: int, sure: bool
     ) -> int:
         """Which hypothesis of update k (rows of ``hp_all`` (H, 3), probabilities ``pr_all`` (H,), the most
-        probable heading's best at ``best_i``) is the published estimate: the best one, except while
-        searching after a track reported sure (``sure``; ``output.switch_ratio``). Then the estimate
+        probable heading's best at ``best_i``; ``mode`` the heading hypothesis's, tracking or global) is the
+        published estimate: the best one, except while searching after a track reported sure (``sure``,
+        that track's; ``output.switch_ratio``). Then the estimate
         continues the last published one: the most probable hypothesis within ``output.follow_radius_m``
         and ``follow_heading_deg`` of it, of any heading hypothesis, until the best is ``switch_ratio``
         times as probable. A search that moves off it publishes the best until the next track."""
@@ -1682,12 +1683,12 @@ class _Replay:
         if mode == MODE_TRACKING:
             self.following = ratio is not None and (sure or not self.cfg.output.follow_sure_only)
             return best_i
-        if not self.following or ratio is None or mode != MODE_GLOBAL or k == 0:
+        if not self.following or ratio is None or k == 0:
             return best_i
         oc = self.cfg.output
         prev = self.pose[k - 1]
         d = np.hypot(hp_all[:, 0] - prev[0], hp_all[:, 1] - prev[1])
-        turn = np.abs((hp_all[:, 2] - prev[2] + math.pi) % (2.0 * math.pi) - math.pi)
+        turn = np.abs(wrap_angle(hp_all[:, 2] - prev[2]))
         near = np.flatnonzero((d <= oc.follow_radius_m) & (turn <= math.radians(oc.follow_heading_deg)))
         if near.size == 0:
             self.following = False
