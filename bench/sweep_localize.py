@@ -74,7 +74,12 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
 
 
 def sim_path(sim_dir: Path, scenario: str, seed: int) -> Path:
-    return sim_dir / f"{scenario}_s{seed}.mcap"
+    return sim_dir / f"{Path(scenario).stem}_s{seed}.mcap"
+
+
+def scenario_file(scenario: str) -> Path:
+    """A bundled scenario by name, or any scenario file by path (``*.yaml``)."""
+    return Path(scenario) if scenario.endswith(".yaml") else ROOT / "scenarios" / f"{scenario}.yaml"
 
 
 def _simulate(args: tuple[str, int, str]) -> str:
@@ -85,7 +90,7 @@ def _simulate(args: tuple[str, int, str]) -> str:
     scenario, seed, sim_dir = args
     path = sim_path(Path(sim_dir), scenario, seed)
     if not path.is_file():
-        write_simulation(simulate(load_scenario(ROOT / "scenarios" / f"{scenario}.yaml"), seed=seed), path)
+        write_simulation(simulate(load_scenario(scenario_file(scenario)), seed=seed), path)
     return str(path)
 
 

@@ -91,8 +91,11 @@ def match_all(node_h, cur_h, pad, max_shift):  # type: ignore[no-untyped-def]
 # ---------------------------------------------------------------------------------- hybrid map
 
 
-def visible_window(occ, px, py, window, n_rays, range_cells):  # type: ignore[no-untyped-def]
-    """Twin of ``hybrid_map._visible_window`` by fine ray marching (1/64 cell steps), not grid traversal."""
+def visible_window(occ, px, py, window, n_rays, range_cells, through_unknown=True):  # type: ignore[no-untyped-def]
+    """Twin of ``hybrid_map._visible_window`` by fine ray marching (1/64 cell steps), not grid traversal.
+
+    With ``through_unknown`` a ray passes through map-unknown cells as through free ones and marks them -2
+    (unknown within reach), else they stop it. Precedence over all rays: O, E > -2 > -1."""
     h, w = occ.shape
     states = np.full((window, window), -1, dtype=np.int8)
     wx0 = px - 0.5 * window
@@ -116,15 +119,39 @@ def visible_window(occ, px, py, window, n_rays, range_cells):  # type: ignore[no
             wc = math.floor(ix + 0.5 - wx0)
             wr = math.floor(iy + 0.5 - wy0)
             inside = 0 <= wc < window and 0 <= wr < window
+            if v not in (0, 100):  # unknown to the map: seen through, as if free
+                if not through_unknown:
+                    break
+                if inside and states[wr, wc] == -1:
+                    states[wr, wc] = -2
+                continue
             if v == 100:
                 if inside:
                     states[wr, wc] = 100
                 break
-            if v != 0:
-                break
             if inside and states[wr, wc] != 100:
                 states[wr, wc] = 0
     return states
+
+
+def window_histograms(states, n, pad, credit_o, credit_e):  # type: ignore[no-untyped-def]
+    """Twin of ``hybrid_map._window_histograms``, per cell: (hx, hy) int (n + 2 pad, 3) of the central
+    band, -1 and -2 counted as U, and round(credit_o * w) added to O, round(credit_e * w) to E, w the
+    number of -2 cells per column (hx) / row (hy)."""
+    window = n + 2 * pad
+    hx = np.zeros((window, 3), dtype=np.int64)
+    hy = np.zeros((window, 3), dtype=np.int64)
+    for j in range(window):
+        col = states[pad:pad + n, j]
+        row = states[j, pad:pad + n]
+        for h, cells in ((hx, col), (hy, row)):
+            h[j, 0] = int((cells == 100).sum())
+            h[j, 1] = int((cells == 0).sum())
+            h[j, 2] = int(((cells != 100) & (cells != 0)).sum())
+            w = int((cells == -2).sum())
+            h[j, 0] += math.floor(credit_o * w + 0.5)
+            h[j, 1] += math.floor(credit_e * w + 0.5)
+    return hx, hy
 
 
 # ------------------------------------------------------------------------------------------ OVT

@@ -110,18 +110,62 @@ def test_visible_window_matches_naive() -> None:
     gen = np.random.default_rng(6)
     mismatched = 0
     total = 0
-    for _ in range(N_CASES // 3):
+    for case in range(N_CASES // 3):
         h, w = int(gen.integers(5, 25)), int(gen.integers(5, 25))
         occ = gen.choice(np.array([100, 0, -1], dtype=np.int8), size=(h, w), p=[0.1, 0.85, 0.05])
         px = float(gen.uniform(0.1, w - 0.1))
         py = float(gen.uniform(0.1, h - 0.1))
         window = int(gen.integers(4, 20))
+        through = case % 2 == 0
         st = np.empty((window, window), dtype=np.int8)
-        hybrid_map._visible_window(occ, px, py, window, 64, 8.0, st)
-        want = naive_loc.visible_window(occ, px, py, window, 64, 8.0)
+        hybrid_map._visible_window(occ, px, py, window, 64, 8.0, through, st)
+        want = naive_loc.visible_window(occ, px, py, window, 64, 8.0, through)
         mismatched += int((st != want).sum())
         total += st.size
     assert mismatched <= 0.005 * total, (mismatched, total)
+
+
+def test_visible_window_marks_what_lies_beyond_map_unknown_cells() -> None:
+    """A corridor (free) with a room the map does not know behind a door: the rays that pass the door
+    mark the room's cells -2 and stop at its (known) far wall; nothing beyond that wall is reached. A
+    single unknown cell in the corridor is -2 and the rays go on past it."""
+    occ = np.zeros((20, 20), dtype=np.int8)
+    occ[:, 13] = 100  # wall at column 13, door at rows 9-10
+    occ[9:11, 13] = 0
+    occ[:, 14:18] = -1  # the room behind the door: unknown to the map
+    occ[:, 18] = 100  # its far wall, known; column 19 free beyond it
+    occ[3, 6] = -1  # a speckle of unknown in the corridor
+    st = np.empty((20, 20), dtype=np.int8)
+    # centred on (10, 10): window cell (r, c) is map cell (r, c)
+    hybrid_map._visible_window(occ, 10.0, 10.0, 20, 720, 30.0, True, st)
+    assert st[10, 5] == 0 and st[2, 13] == 100 and st[10, 13] == 0  # seen directly
+    assert (st[9:11, 14:18] == -2).all()  # the room, straight through the door
+    assert (st[9:11, 18] == 100).all()  # its far wall, known: seen through the unknown room
+    assert (st[:, 19] == -1).all()  # nothing beyond that wall
+    assert st[3, 6] == -2 and st[2, 5] == 0  # the speckle, and the free cell the rays reach past it
+    assert (st[:, :14] == -2).sum() == 1
+    hybrid_map._visible_window(occ, 10.0, 10.0, 20, 720, 30.0, False, st)  # the paper's: unknown stops
+    assert not (st == -2).any() and (st[:, 14:] == -1).all() and st[10, 13] == 0
+
+
+def test_window_histograms_match_naive() -> None:
+    """``_window_histograms`` against a per-cell count, on random visibility windows of all four states
+    and random credits (0, 1 and between)."""
+    gen = np.random.default_rng(61)
+    for case in range(N_CASES):
+        n = int(gen.integers(1, 12))
+        pad = int(gen.integers(0, 6))
+        window = n + 2 * pad
+        states = gen.choice(np.array([100, 0, -1, -2], dtype=np.int8), size=(window, window))
+        credit_o = float([0.0, 1.0, gen.uniform(0.0, 1.0)][case % 3])
+        credit_e = float([0.0, 1.0, gen.uniform(0.0, 1.0)][(case // 3) % 3])
+        hx = np.zeros((window, 3, 2), dtype=np.int16)
+        hy = np.zeros((window, 3, 2), dtype=np.int16)
+        hybrid_map._window_histograms(states, n, pad, 1, credit_o, credit_e, hx, hy)
+        want_x, want_y = naive_loc.window_histograms(states, n, pad, credit_o, credit_e)
+        np.testing.assert_array_equal(hx[:, :, 1], want_x)
+        np.testing.assert_array_equal(hy[:, :, 1], want_y)
+        assert not hx[:, :, 0].any() and not hy[:, :, 0].any()  # only node 1's slice is written
 
 
 @pytest.mark.parametrize("footprint", [False, True])

@@ -161,6 +161,15 @@ class HybridMapConfig(_Model):
     range_max_m: PosFloat | None = None
     # histogram padding [cells]: the largest translation any match may use (global or tracking)
     pad_cells: Annotated[int, Field(ge=1, le=100)] = 30
+    # O (occupied) and E (free) counted for each cell the map does not know but the visibility model
+    # reaches (through a door into a room the map never saw): 0, 0 = the paper's (nothing to match
+    # there); p, 1 - p = the expected count of a cell occupied with probability p; 1, 1 = whatever the
+    # sensor saw (hybrid_map.py)
+    unknown_credit_occupied: Prob = 0.0
+    unknown_credit_free: Prob = 0.0
+    # visibility rays pass through cells the map does not know (counted as unknown within reach, W) and
+    # see the known cells beyond; false = an unknown cell stops a ray (hybrid_map.py)
+    through_unknown: bool = False
     cache: bool = True  # cache the built map under $HISTLOC_CACHE (default ~/.cache/histloc)
 
 

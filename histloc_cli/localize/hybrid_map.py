@@ -12,6 +12,17 @@ unknown in the map) stays U. From the node's window of ``n + 2 pad`` cells the x
 central ``n`` rows per column, the y-histogram the central ``n`` columns per row (see
 :mod:`histloc_cli.localize.histograms` for the padded layout).
 
+Cells the map does not know are not nothing to the sensor: through a door into a room the map never saw
+(a stairwell, an office never entered, a space behind glass), the sonar sees free cells and walls. A ray
+passes through map-unknown cells as if they were free, and the unknown cells it crosses are *unknown
+within reach* (W); the known cells beyond them are E and O as usual. (A ray that instead turned
+everything after its first unknown cell into W made the maps built from real logs, whose free space is
+speckled with single unknown cells, match anything: measured, README.) W cells count as U, and in addition
+``unknown_credit_occupied`` x W is added to the O count and ``unknown_credit_free`` x W to the E count
+(rounded per column / row): with 0 and 0 the node is the paper's (eq. 1 finds nothing to match there),
+with p and 1 - p each W cell counts as the expected value of a cell occupied with probability p, with 1
+and 1 as whatever the sensor saw.
+
 :func:`build_hybrid_map` caches its result on disk keyed by a hash of the map digest and the parameters,
 under ``$HISTLOC_CACHE`` (default ``~/.cache/histloc``).
 """
@@ -40,6 +51,10 @@ from histloc_cli.maps import FREE, OCCUPIED, UNKNOWN, GridMap, atomic_write_byte
 #: Bump when the node histograms would come out differently for the same inputs.
 BUILD_VERSION = 1
 
+#: Visibility state of a cell the map does not know but a ray reaches (or passes through such a cell to
+#: reach): see the module docstring. Every consumer other than :func:`_window_histograms` reads it as U.
+SEEN_UNKNOWN = -2
+
 
 @dataclass(frozen=True)
 class HybridMapParams:
@@ -52,6 +67,9 @@ class HybridMapParams:
     node_clearance_m: float
     visibility_rays: int
     range_max_m: float
+    through_unknown: bool = False  # visibility rays pass through map-unknown cells (module docstring)
+    unknown_credit_occupied: float = 0.0  # O counted per map-unknown cell within reach (module docstring)
+    unknown_credit_free: float = 0.0  # E counted per map-unknown cell within reach
 
     def key(self, map_digest: str) -> str:
         blob = json.dumps({"v": BUILD_VERSION, "map": map_digest, **self.__dict__}, sort_keys=True)
@@ -132,14 +150,22 @@ def nearest_node(
 
 @njit
 def _visible_window(
-    occ: np.ndarray, px: float, py: float, window: int, n_rays: int, range_cells: float, states: np.ndarray
+    occ: np.ndarray,
+    px: float,
+    py: float,
+    window: int,
+    n_rays: int,
+    range_cells: float,
+    through_unknown: bool,
+    states: np.ndarray,
 ) -> None:
     """Visibility from point (px, py) [map cells, float] into states int8 (window, window), in place.
 
     The window is centred on the point: window cell (r, c) covers map-cell coordinates
     ``[px - window/2 + c, ... + 1) x [py - window/2 + r, ... + 1)``. Cells a ray crosses while free become
-    0 (E), the first occupied cell 100 (O); unknown map cells and the map border stop a ray; untouched
-    cells stay -1 (U).
+    0 (E), the first occupied cell 100 (O); the map border stops a ray. With ``through_unknown`` a ray
+    passes through unknown map cells as through free ones, marking them :data:`SEEN_UNKNOWN` (-2) (E or
+    O from any ray take precedence); without, an unknown map cell stops it. Untouched cells stay -1 (U).
     """
     h, w = occ.shape
     states[:, :] = -1
@@ -171,8 +197,11 @@ def _visible_window(
                     states[wr, wc] = 100
                 break
             if v != 0:
-                break
-            if inside and states[wr, wc] != 100:
+                if not through_unknown:
+                    break
+                if inside and states[wr, wc] == -1:
+                    states[wr, wc] = SEEN_UNKNOWN
+            elif inside and states[wr, wc] != 100:
                 states[wr, wc] = 0
             if t_mx < t_my:
                 t = t_mx
@@ -265,10 +294,21 @@ def expected_ranges(
 
 @njit
 def _window_histograms(
-    states: np.ndarray, n: int, pad: int, node: int, hx: np.ndarray, hy: np.ndarray
+    states: np.ndarray,
+    n: int,
+    pad: int,
+    node: int,
+    credit_o: float,
+    credit_e: float,
+    hx: np.ndarray,
+    hy: np.ndarray,
 ) -> None:
-    """Padded x/y histograms of one node window (see module docstring) into hx, hy[:, :, node]."""
+    """Padded x/y histograms of one node window (see module docstring) into hx, hy[:, :, node]: O, E, U
+    counts, plus ``round(credit_o * W)`` on O and ``round(credit_e * W)`` on E for the W
+    (:data:`SEEN_UNKNOWN`) cells of each column / row (W cells are also counted as U)."""
     window = n + 2 * pad
+    wx = np.zeros(window, dtype=np.int64)
+    wy = np.zeros(window, dtype=np.int64)
     for j in range(window):
         for ch in range(3):
             hx[j, ch, node] = 0
@@ -279,8 +319,18 @@ def _window_histograms(
             ch = 0 if v == 100 else (1 if v == 0 else 2)
             if pad <= r < pad + n:
                 hx[c, ch, node] += 1
+                if v == SEEN_UNKNOWN:
+                    wx[c] += 1
             if pad <= c < pad + n:
                 hy[r, ch, node] += 1
+                if v == SEEN_UNKNOWN:
+                    wy[r] += 1
+    if credit_o > 0.0 or credit_e > 0.0:
+        for j in range(window):
+            hx[j, 0, node] += int(math.floor(credit_o * wx[j] + 0.5))
+            hx[j, 1, node] += int(math.floor(credit_e * wx[j] + 0.5))
+            hy[j, 0, node] += int(math.floor(credit_o * wy[j] + 0.5))
+            hy[j, 1, node] += int(math.floor(credit_e * wy[j] + 0.5))
 
 
 @njit_parallel
@@ -291,6 +341,9 @@ def _node_histograms(
     pad: int,
     n_rays: int,
     range_cells: float,
+    through_unknown: bool,
+    credit_o: float,
+    credit_e: float,
     hx: np.ndarray,
     hy: np.ndarray,
 ) -> None:
@@ -299,9 +352,10 @@ def _node_histograms(
     for node in prange(node_cell.shape[0]):
         states = np.empty((window, window), dtype=np.int8)
         _visible_window(
-            occ, float(node_cell[node, 1]), float(node_cell[node, 0]), window, n_rays, range_cells, states
+            occ, float(node_cell[node, 1]), float(node_cell[node, 0]), window, n_rays, range_cells,
+            through_unknown, states,
         )
-        _window_histograms(states, n, pad, node, hx, hy)
+        _window_histograms(states, n, pad, node, credit_o, credit_e, hx, hy)
 
 
 @njit
@@ -409,6 +463,9 @@ def build_hybrid_map(
         node_clearance_m=float(hm.node_clearance_m),
         visibility_rays=int(hm.visibility_rays),
         range_max_m=float(rng),
+        through_unknown=bool(hm.through_unknown),
+        unknown_credit_occupied=float(hm.unknown_credit_occupied),
+        unknown_credit_free=float(hm.unknown_credit_free),
     )
     cached = hm.cache if use_cache is None else use_cache
     return build_hybrid_map_from_params(grid, params, use_cache=cached)
@@ -462,6 +519,9 @@ def _all_node_histograms(
             params.pad_cells,
             params.visibility_rays,
             params.range_max_m / params.resolution_m,
+            params.through_unknown,
+            params.unknown_credit_occupied,
+            params.unknown_credit_free,
             cx,
             cy,
         )
@@ -648,6 +708,7 @@ def expected_window(
         int(window),
         int(n_rays or hmap.params.visibility_rays),
         hmap.params.range_max_m / res,
+        hmap.params.through_unknown,
         states,
     )
     return states
@@ -661,5 +722,6 @@ def expected_histograms(
     states = expected_window(hmap, x_m, y_m, window=window)
     hx = np.empty((window, 3, 1), dtype=np.int16)
     hy = np.empty((window, 3, 1), dtype=np.int16)
-    _window_histograms(states, n, pad, 0, hx, hy)
+    p = hmap.params
+    _window_histograms(states, n, pad, 0, p.unknown_credit_occupied, p.unknown_credit_free, hx, hy)
     return hx, hy
