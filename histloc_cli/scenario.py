@@ -136,9 +136,15 @@ class OdometryFrame(_Model):
     the other random streams are the same as with any other offset; ``start``: odometry reads (0, 0, 0)
     at the true start pose (the frame of a robot that zeroes its odometry at power-on where it stands);
     ``{x_m, y_m, yaw_deg}``: this pose (``{x_m: 0, y_m: 0}``: the odometry frame is the map frame).
+
+    ``clock_offset_s``: added to the stamp of every ``/odom`` message and ``odom -> base_link`` transform,
+    so that the odometry stamped t describes the robot at t - offset of the other sensors' clock. Freiburg
+    079's odometry stamped t describes the robot at about t + 0.15 s (docs/localizer.md, "Freiburg 079's
+    odometry clock"): ``-0.15`` reproduces it. 0 (default): one clock.
     """
 
     frame_offset: Literal["random", "start"] | Pose2D = "random"
+    clock_offset_s: Annotated[float, Field(ge=-1.0, le=1.0)] = 0.0
 
 
 class RobotConfig(_Model):

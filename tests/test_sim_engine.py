@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from test_sim_worlds import SMALL_GOALS, SMALL_WORLD, write_scenario
 
+from histloc_cli.errors import ScenarioError
 from histloc_cli.log.records import EPOCH_NS
 from histloc_cli.simulate import simulate
 from histloc_cli.simulate.engine import (
@@ -250,6 +251,29 @@ def test_noise_free_odometry_and_compass_follow_the_truth(tmp_path: Path) -> Non
     np.testing.assert_allclose(np.cos(rec.odom_pose[:, 2] + th0 - rec.gt_pose[:, 2]), 1.0, atol=1e-12)
     gt_at_compass = rec.gt_pose[np.searchsorted(rec.gt_t_ns, rec.compass_t_ns), 2]
     np.testing.assert_allclose(np.cos(rec.compass_heading_rad - gt_at_compass), 1.0, atol=1e-12)
+
+
+def test_odometry_clock_offset_moves_only_the_odometry_stamps(tmp_path: Path) -> None:
+    """``robot.odometry.clock_offset_s``: the same run, every /odom stamp moved by exactly the offset, so
+    the odometry stamped t is the robot at t - offset; the other streams, the odometry's values and the
+    bytes of a rerun are unchanged. Through the MCAP writer and reader too (the odometry of a log starts
+    before its other streams), and out-of-range values are refused with the field named."""
+    plain = simulate(small(tmp_path))
+    lagged_sc = small(tmp_path, robot={"odometry": {"clock_offset_s": -0.15}})
+    lagged = simulate(lagged_sc)
+    np.testing.assert_array_equal(lagged.odom_t_ns, plain.odom_t_ns - 150_000_000)
+    for name in ("gt_t_ns", "gt_pose", "odom_pose", "odom_twist", "sonar_t_ns", "sonar_range_m", "compass_t_ns"):
+        assert getattr(lagged, name).tobytes() == getattr(plain, name).tobytes(), name
+    from histloc_cli.log.reader import load_simulation
+    from histloc_cli.log.writer import write_simulation
+
+    path = tmp_path / "lagged.mcap"
+    write_simulation(lagged, path)
+    back = load_simulation(path)
+    np.testing.assert_array_equal(back.odom_t_ns, lagged.odom_t_ns)
+    np.testing.assert_allclose(back.odom_pose, lagged.odom_pose, atol=1e-12)  # yaw via a quaternion
+    with pytest.raises(ScenarioError, match=r"robot\.odometry\.clock_offset_s"):
+        small(tmp_path, robot={"odometry": {"clock_offset_s": 2.0}})
 
 
 def test_each_sonar_firing_uses_the_pose_at_its_own_time(tmp_path: Path) -> None:

@@ -68,11 +68,14 @@ EXTRA_DESCRIPTIONS: dict[str, str] = {
     "`null`: index order",
     "robot.compass": "where the compass sits on the robot and how often it reads; `null`: the robot has no "
     "compass (no `/compass/heading` topic, no `compass_link` in `/tf_static`)",
-    "robot.odometry": "the odometry frame `odom` (REP-105) in which `/odom` and `/tf` are written",
+    "robot.odometry": "the odometry frame `odom` (REP-105) in which `/odom` and `/tf` are written, and "
+    "its clock",
     "robot.odometry.frame_offset": "pose of frame `odom` in frame `map` (the map -> odom transform, which "
     "is not published): `random`, drawn per seed from a generator of its own (x, y uniform in ±50 m, yaw "
     "uniform in [-180, 180) deg); `start`, odometry reads (0, 0, 0) at the true start; or `{x_m, y_m, "
     "yaw_deg}`. Stored in the log's metadata as `odom_frame_offset` [x m, y m, yaw rad]",
+    "robot.odometry.clock_offset_s": "added to every `/odom` and `odom -> base_link` stamp: the odometry "
+    "stamped t describes the robot at t - offset (`-0.15` reproduces Freiburg 079's odometry clock)",
     "robot.odometry.frame_offset.x_m": "x of the `odom` origin in frame `map`",
     "robot.odometry.frame_offset.y_m": "y of the `odom` origin in frame `map`",
     "robot.odometry.frame_offset.yaw_deg": "yaw of the `odom` axes in frame `map`",

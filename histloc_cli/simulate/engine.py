@@ -969,7 +969,7 @@ def simulate(
         compass_mount=(float(mount.x_m), float(mount.y_m)) if mount is not None else None,
         gt_t_ns=EPOCH_NS + schedule.gt_t_ns,
         gt_pose=np.ascontiguousarray(out_pose[idx_gt]),
-        odom_t_ns=EPOCH_NS + schedule.odom_t_ns,
+        odom_t_ns=EPOCH_NS + schedule.odom_t_ns + int(round(sc.robot.odometry.clock_offset_s * 1e9)),
         odom_pose=np.ascontiguousarray(out_odom[idx_odom]),
         odom_twist=np.ascontiguousarray(out_twist[idx_odom]),
         sonar_t_ns=EPOCH_NS + schedule.firing_t_ns[sonar_keep],
