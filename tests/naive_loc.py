@@ -502,6 +502,22 @@ def boundary_direction_histogram(boundary, resolution_m, pair_min_m, pair_max_m,
     return hist, count
 
 
+def smooth_circular(hist, sigma_bins):  # type: ignore[no-untyped-def]
+    """Twin of ``structure.smooth_circular``: the truncated, normalized Gaussian summed by ``np.roll``."""
+    h = np.asarray(hist, dtype=np.float64)
+    if sigma_bins <= 0:
+        return h.copy()
+    nb = h.shape[0]
+    half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
+    k = np.arange(-half, half + 1, dtype=np.float64)
+    kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
+    kern /= kern.sum()
+    out = np.zeros(nb)
+    for off, wgt in zip(range(-half, half + 1), kern, strict=True):
+        out += wgt * np.roll(h, off)
+    return out
+
+
 def circular_correlation(h_obs, h_map):  # type: ignore[no-untyped-def]
     """c[delta] = sum_k h_obs[k] h_map[(k + delta) mod B], as a loop."""
     n = len(h_obs)

@@ -74,6 +74,19 @@ def test_circular_correlation_matches_loop(seed: int) -> None:
     np.testing.assert_allclose(S.circular_correlation(a, b), naive_loc.circular_correlation(a, b), rtol=1e-9)
 
 
+def test_smooth_circular_matches_the_roll_sum() -> None:
+    """The compiled smoothing against the np.roll sum it replaced, to the bit, on many histograms and
+    widths (including a kernel cut at B / 2 and sigma 0)."""
+    rng = np.random.default_rng(210)
+    for case in range(300):
+        nb = int(rng.choice([4, 7, S.BINS, 360]))
+        h = rng.random(nb) * (rng.random(nb) < 0.5)
+        sigma = float([0.0, rng.uniform(0.05, 3.0), rng.uniform(3.0, 100.0)][case % 3])
+        got = S.smooth_circular(h, sigma)
+        want = naive_loc.smooth_circular(h, sigma)
+        assert got.tobytes() == want.tobytes(), (case, nb, sigma)
+
+
 def test_correlation_peaks_sub_bin() -> None:
     k = np.arange(S.BINS, dtype=float)
     corr = np.exp(-0.5 * ((k - 40.3) / 3.0) ** 2) + 0.8 * np.exp(-0.5 * ((k - 130.0) / 3.0) ** 2)

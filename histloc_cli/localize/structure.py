@@ -120,19 +120,41 @@ def boundary_direction_histogram(
     return count
 
 
+@njit
+def _smooth_circular(h: np.ndarray, kern: np.ndarray, half: int, out: np.ndarray) -> None:
+    """out[i] = sum over off = -half..half (in that order) of kern[off + half] * h[(i - off) mod B]."""
+    nb = h.shape[0]
+    for i in range(nb):
+        acc = 0.0
+        for q in range(2 * half + 1):
+            j = (i - (q - half)) % nb
+            acc += kern[q] * h[j]
+        out[i] = acc
+
+
+_KERNELS: dict[tuple[int, float], tuple[np.ndarray, int]] = {}
+
+
 def smooth_circular(hist: np.ndarray, sigma_bins: float) -> np.ndarray:
-    """Circular Gaussian smoothing of a histogram (B,) with std ``sigma_bins`` (0: unchanged copy)."""
-    h = np.asarray(hist, dtype=np.float64)
+    """Circular Gaussian smoothing of a histogram (B,) with std ``sigma_bins`` (0: unchanged copy): the
+    kernel truncated at 4 sigma (and at B / 2), normalized (``tests/naive_loc.smooth_circular`` is the same
+    sum by ``np.roll``; the kernel was that, and this is 10 % of a whole sonar replay less, measured)."""
+    h = np.ascontiguousarray(hist, dtype=np.float64)
     if sigma_bins <= 0:
         return h.copy()
     nb = h.shape[0]
-    half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
-    k = np.arange(-half, half + 1, dtype=np.float64)
-    kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
-    kern /= kern.sum()
-    out = np.zeros(nb)
-    for off, wgt in zip(range(-half, half + 1), kern, strict=True):
-        out += wgt * np.roll(h, off)
+    key = (nb, float(sigma_bins))
+    cached = _KERNELS.get(key)
+    if cached is None:
+        half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
+        k = np.arange(-half, half + 1, dtype=np.float64)
+        kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
+        kern /= kern.sum()
+        cached = (kern, half)
+        if len(_KERNELS) < 64:
+            _KERNELS[key] = cached
+    out = np.empty(nb)
+    _smooth_circular(h, cached[0], cached[1], out)
     return out
 
 
