@@ -517,6 +517,28 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     assert m["position_rmse_converged_m"] < 0.15
 
 
+def test_a_new_track_that_a_far_place_nearly_ties_is_not_reported_sure() -> None:
+    """scenarios/fr079_sim.yaml, seed 40 (compass): the global search locks 18 m along the corridor from
+    the truth, on offices like the true ones, and the track held its margin over the best far place just
+    above 0 (the learning rule's bound), at level OK for 20 s in all while 16-18 m off. With
+    fit.monitor_margin_unsure_level (0.15 nats per end point) such a new track stays WARN. The rule changes
+    the level, not the hypotheses, modes or tracked estimates; only where a track that is now never reported
+    sure is lost, the estimate while searching no longer continues it (output.follow_sure_only). Measured:
+    20.2 s -> 3.2 s at level OK while more than 1 m off."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "fr079_sim.yaml"), seed=40)
+    out = _variants(run, {"without": "fit: {monitor_margin_unsure_level: null}", "default": "{}"})
+    a, b = out["default"], out["without"]
+    assert a[0].diag_mode == b[0].diag_mode
+    tracking = np.array(a[0].diag_mode) == "tracking"
+    np.testing.assert_array_equal(a[0].pose[tracking], b[0].pose[tracking])
+    assert a[2] == b[2]  # the same correct tracks left (the learning is not touched)
+    assert np.all(a[0].diag_level >= b[0].diag_level)  # OK turns into WARN, never the other way
+    assert b[1]["confidently_wrong_s"] > 15.0 and a[1]["confidently_wrong_s"] < 5.0
+
+
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
     """scenarios/paper_office_raw_odometry.yaml, seed 9 (compass, uncalibrated odometry): the first track
     misses its histogram gates 31 s in while 0.19 m off, and its fit to the end points is under the

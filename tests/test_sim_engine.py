@@ -262,7 +262,8 @@ def test_odometry_clock_offset_moves_only_the_odometry_stamps(tmp_path: Path) ->
     lagged_sc = small(tmp_path, robot={"odometry": {"clock_offset_s": -0.15}})
     lagged = simulate(lagged_sc)
     np.testing.assert_array_equal(lagged.odom_t_ns, plain.odom_t_ns - 150_000_000)
-    for name in ("gt_t_ns", "gt_pose", "odom_pose", "odom_twist", "sonar_t_ns", "sonar_range_m", "compass_t_ns"):
+    same = ("gt_t_ns", "gt_pose", "odom_pose", "odom_twist", "sonar_t_ns", "sonar_range_m", "compass_t_ns")
+    for name in same:
         assert getattr(lagged, name).tobytes() == getattr(plain, name).tobytes(), name
     from histloc_cli.log.reader import load_simulation
     from histloc_cli.log.writer import write_simulation

@@ -545,6 +545,16 @@ class FitConfig(_Model):
     monitor_margin_alpha: OpenProb = 0.3
     monitor_margin_unsure: float | None = 0.0
     monitor_margin_track_m: PosFloat | None = 10.0
+    # with a compass, the reported level only (the drift and the reference learn from the level before it):
+    # over the same first monitor_margin_track_m of a track, WARN also while the smoothed margin is below
+    # this (None: no rule): a far place that nearly ties (a twin office along a corridor) keeps a new track
+    # WARN. Seeds 1-40: fr079_sim at level OK while more than 1 m off 28.2 s in all (20.2 s longest) ->
+    # 6.1 s (3.2 s), kidnapping 29.1 -> 25.6 s; right estimates at level OK 0.73 -> 0.71 (paper_office),
+    # 0.62 -> 0.59 (kidnapping), 0.89 (fr079_sim) unchanged; 0.1: 10.6 s; 0.2: 6.1 s, 0.71 / 0.57. As the
+    # bound of the learning rule above instead (monitor_margin_unsure 0.1 / 0.15): fr079_sim 2.2 / 0 s, but
+    # more correct tracks sent back to the search (paper_office 15 -> 19 / 22) and paper_office_raw_odometry
+    # converged 18 -> 17 / 15 of 20 (docs/localizer.md "A new track that a far place nearly ties")
+    monitor_margin_unsure_level: float | None = 0.15
     # fit.mode on (a laser log): the same new-track rule, from the fitted top nodes of the challenge's global
     # step: over the first laser_margin_track_m of a track the level is WARN until the smoothed margin per
     # end point over the best far place is at least laser_margin_unsure (None: not used). The level only.

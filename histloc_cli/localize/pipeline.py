@@ -1799,6 +1799,10 @@ class _Replay:
         self.last_sure = not unsure
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
+        level_bound = cfg.fit.monitor_margin_unsure_level
+        if new_track and level_bound is not None and self.inputs.compass_t_ns.size > 0:
+            m = loc.fit_margin_ema
+            unsure = unsure or m is None or m < level_bound  # a new track that a far place nearly ties
         ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
