@@ -539,6 +539,25 @@ def test_a_new_track_that_a_far_place_nearly_ties_is_not_reported_sure() -> None
     assert b[1]["confidently_wrong_s"] > 15.0 and a[1]["confidently_wrong_s"] < 5.0
 
 
+def test_without_a_compass_a_new_track_one_office_over_is_not_reported_sure() -> None:
+    """scenarios/paper_office_nocompass.yaml, seed 30: the track locks one office door (3 m) along the
+    west corridor from the truth, follows the robot into the neighbouring office and out again, and was
+    at level OK for 4.8 s while 3.2 m off: that office fits the end points as well as the true one. With
+    fit.monitor_margin_unsure_level_no_compass (0.15 nats per end point over a track's first 10 m) it is
+    WARN; the same modes and tracked estimates (measured: 4.8 s -> 1.0 s)."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=30)
+    out = _variants(run, {"without": "fit: {monitor_margin_unsure_level_no_compass: null}", "default": "{}"})
+    a, b = out["default"], out["without"]
+    assert a[0].diag_mode == b[0].diag_mode
+    tracking = np.array(a[0].diag_mode) == "tracking"
+    np.testing.assert_array_equal(a[0].pose[tracking], b[0].pose[tracking])
+    assert np.all(a[0].diag_level >= b[0].diag_level)
+    assert b[1]["confidently_wrong_s"] > 4.0 and a[1]["confidently_wrong_s"] < 1.5
+
+
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
     """scenarios/paper_office_raw_odometry.yaml, seed 9 (compass, uncalibrated odometry): the first track
     misses its histogram gates 31 s in while 0.19 m off, and its fit to the end points is under the

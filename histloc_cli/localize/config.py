@@ -555,6 +555,12 @@ class FitConfig(_Model):
     # more correct tracks sent back to the search (paper_office 15 -> 19 / 22) and paper_office_raw_odometry
     # converged 18 -> 17 / 15 of 20 (docs/localizer.md "A new track that a far place nearly ties")
     monitor_margin_unsure_level: float | None = 0.15
+    # the same without a compass, over the first monitor_margin_track_m of a track (None: no rule).
+    # paper_office_nocompass seeds 1-40: level OK while more than 1 m off 6.7 -> 1.0 s in all (seed 30
+    # tracked the office next door, 3 m off), right estimates at level OK 0.36 unchanged; 0.05: 2.9 s; 0.3:
+    # 1.0 s. 40 windows per log: pseudo-sonar 0 / 1 s before and after, estimates within 0.5 m at level OK
+    # 0.58 -> 0.57 (Intel), 0.69 -> 0.68 (Freiburg 079); laser 0 s, 0.84 and 0.94 unchanged
+    monitor_margin_unsure_level_no_compass: float | None = 0.15
     # fit.mode on (a laser log): the same new-track rule, from the fitted top nodes of the challenge's global
     # step: over the first laser_margin_track_m of a track the level is WARN until the smoothed margin per
     # end point over the best far place is at least laser_margin_unsure (None: not used). The level only.

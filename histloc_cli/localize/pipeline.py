@@ -1803,6 +1803,11 @@ class _Replay:
         if new_track and level_bound is not None and self.inputs.compass_t_ns.size > 0:
             m = loc.fit_margin_ema
             unsure = unsure or m is None or m < level_bound  # a new track that a far place nearly ties
+        level_nc, first_m = cfg.fit.monitor_margin_unsure_level_no_compass, cfg.fit.monitor_margin_track_m
+        if (new_track and level_nc is not None and self.inputs.compass_t_ns.size == 0
+                and (first_m is None or loc.track_travel_m < first_m)):  # fmt: skip
+            m = loc.fit_margin_ema
+            unsure = unsure or m is None or m < level_nc
         ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
