@@ -517,6 +517,25 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     assert m["position_rmse_converged_m"] < 0.15
 
 
+def _level_only_rule(scenario: str, seed: int, rule_off: str) -> tuple[float, float]:
+    """A level rule on a simulated run of ``scenarios/<scenario>.yaml``: with the defaults and with
+    ``rule_off`` (YAML) the same modes, tracked estimates and correct tracks left, and the defaults' level
+    WARN wherever the other's is, or more often. Returns the level OK while more than 1 m off [s] with the
+    defaults and without the rule."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / f"{scenario}.yaml"), seed=seed)
+    out = _variants(run, {"without": rule_off, "default": "{}"})
+    a, b = out["default"], out["without"]
+    assert a[0].diag_mode == b[0].diag_mode
+    tracking = np.array(a[0].diag_mode) == "tracking"
+    np.testing.assert_array_equal(a[0].pose[tracking], b[0].pose[tracking])
+    assert a[2] == b[2]  # the same correct tracks left (the learning is not touched)
+    assert np.all(a[0].diag_level >= b[0].diag_level)  # OK turns into WARN, never the other way
+    return float(a[1]["confidently_wrong_s"]), float(b[1]["confidently_wrong_s"])
+
+
 def test_a_new_track_that_a_far_place_nearly_ties_is_not_reported_sure() -> None:
     """scenarios/fr079_sim.yaml, seed 40 (compass): the global search locks 18 m along the corridor from
     the truth, on offices like the true ones, and the track held its margin over the best far place just
@@ -525,18 +544,8 @@ def test_a_new_track_that_a_far_place_nearly_ties_is_not_reported_sure() -> None
     the level, not the hypotheses, modes or tracked estimates; only where a track that is now never reported
     sure is lost, the estimate while searching no longer continues it (output.follow_sure_only). Measured:
     20.2 s -> 3.2 s at level OK while more than 1 m off."""
-    from histloc_cli.scenario import load_scenario
-    from histloc_cli.simulate import simulate
-
-    run = simulate(load_scenario(DATA.parent / "scenarios" / "fr079_sim.yaml"), seed=40)
-    out = _variants(run, {"without": "fit: {monitor_margin_unsure_level: null}", "default": "{}"})
-    a, b = out["default"], out["without"]
-    assert a[0].diag_mode == b[0].diag_mode
-    tracking = np.array(a[0].diag_mode) == "tracking"
-    np.testing.assert_array_equal(a[0].pose[tracking], b[0].pose[tracking])
-    assert a[2] == b[2]  # the same correct tracks left (the learning is not touched)
-    assert np.all(a[0].diag_level >= b[0].diag_level)  # OK turns into WARN, never the other way
-    assert b[1]["confidently_wrong_s"] > 15.0 and a[1]["confidently_wrong_s"] < 5.0
+    with_rule, without = _level_only_rule("fr079_sim", 40, "fit: {monitor_margin_unsure_level: null}")
+    assert without > 15.0 and with_rule < 5.0
 
 
 def test_without_a_compass_a_new_track_one_office_over_is_not_reported_sure() -> None:
@@ -545,17 +554,9 @@ def test_without_a_compass_a_new_track_one_office_over_is_not_reported_sure() ->
     at level OK for 4.8 s while 3.2 m off: that office fits the end points as well as the true one. With
     fit.monitor_margin_unsure_level_no_compass (0.15 nats per end point over a track's first 10 m) it is
     WARN; the same modes and tracked estimates (measured: 4.8 s -> 1.0 s)."""
-    from histloc_cli.scenario import load_scenario
-    from histloc_cli.simulate import simulate
-
-    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_nocompass.yaml"), seed=30)
-    out = _variants(run, {"without": "fit: {monitor_margin_unsure_level_no_compass: null}", "default": "{}"})
-    a, b = out["default"], out["without"]
-    assert a[0].diag_mode == b[0].diag_mode
-    tracking = np.array(a[0].diag_mode) == "tracking"
-    np.testing.assert_array_equal(a[0].pose[tracking], b[0].pose[tracking])
-    assert np.all(a[0].diag_level >= b[0].diag_level)
-    assert b[1]["confidently_wrong_s"] > 4.0 and a[1]["confidently_wrong_s"] < 1.5
+    with_rule, without = _level_only_rule("paper_office_nocompass", 30,
+                                          "fit: {monitor_margin_unsure_level_no_compass: null}")  # fmt: skip
+    assert without > 4.0 and with_rule < 1.5
 
 
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:
