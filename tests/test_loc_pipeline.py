@@ -517,16 +517,16 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     assert m["position_rmse_converged_m"] < 0.15
 
 
-def _level_only_rule(scenario: str, seed: int, rule_off: str) -> tuple[float, float]:
-    """A level rule on a simulated run of ``scenarios/<scenario>.yaml``: with the defaults and with
-    ``rule_off`` (YAML) the same modes, tracked estimates and correct tracks left, and the defaults' level
-    WARN wherever the other's is, or more often. Returns the level OK while more than 1 m off [s] with the
-    defaults and without the rule."""
+def _level_only_rule(scenario: str, seed: int, rule_off: str, rule_on: str = "{}") -> tuple[float, float]:
+    """A level rule on a simulated run of ``scenarios/<scenario>.yaml``: with ``rule_on`` (YAML; default:
+    the defaults) and with ``rule_off`` the same modes, tracked estimates and correct tracks left, and the
+    rule's level WARN wherever the other's is, or more often. Returns the level OK while more than 1 m off
+    [s] with the rule and without it."""
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
     run = simulate(load_scenario(DATA.parent / "scenarios" / f"{scenario}.yaml"), seed=seed)
-    out = _variants(run, {"without": rule_off, "default": "{}"})
+    out = _variants(run, {"without": rule_off, "default": rule_on})
     a, b = out["default"], out["without"]
     assert a[0].diag_mode == b[0].diag_mode
     tracking = np.array(a[0].diag_mode) == "tracking"
@@ -557,6 +557,16 @@ def test_without_a_compass_a_new_track_one_office_over_is_not_reported_sure() ->
     with_rule, without = _level_only_rule("paper_office_nocompass", 30,
                                           "fit: {monitor_margin_unsure_level_no_compass: null}")  # fmt: skip
     assert without > 4.0 and with_rule < 1.5
+
+
+def test_until_sure_an_old_track_never_reported_sure_needs_the_margin() -> None:
+    """scenarios/kidnapping.yaml, seed 26: after the kidnap the search locks 16 m off in a lab like the
+    true room (123 s); the track first reaches level OK at 161 s, 18.7 m later, past the new-track rules'
+    10 m, and was 6.7 s at level OK while wrong. The opt-in fit.monitor_margin_level_until_sure (0.05) holds
+    a track never reported sure to the margin beyond its first 10 m: measured 6.7 s -> 0 s."""
+    with_rule, without = _level_only_rule("kidnapping", 26, "{}",
+                                          "fit: {monitor_margin_level_until_sure: 0.05}")  # fmt: skip
+    assert without > 5.0 and with_rule < 1.0
 
 
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:

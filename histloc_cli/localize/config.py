@@ -561,6 +561,13 @@ class FitConfig(_Model):
     # 1.0 s. 40 windows per log: pseudo-sonar 0 / 1 s before and after, estimates within 0.5 m at level OK
     # 0.58 -> 0.57 (Intel), 0.69 -> 0.68 (Freiburg 079); laser 0 s, 0.84 and 0.94 unchanged
     monitor_margin_unsure_level_no_compass: float | None = 0.15
+    # with a compass, the reported level only: beyond a track's first monitor_margin_track_m, a track never
+    # reported sure yet is WARN while its smoothed margin is below this (None: no rule). Seeds 1-40, 0.05:
+    # level OK while more than 1 m off kidnapping 25.6 -> 8.3 s, fr079_sim 6.1 -> 0 s; but right estimates
+    # at level OK paper_office 0.71 -> 0.64, compass_bias 0.72 -> 0.61, paper_office_changes 0.55 -> 0.45,
+    # paper_office_raw_odometry (1-20) 0.72 -> 0.58: an opt-in (docs/localizer.md, "A new track that a far
+    # place nearly ties")
+    monitor_margin_level_until_sure: float | None = None
     # fit.mode on (a laser log): the same new-track rule, from the fitted top nodes of the challenge's global
     # step: over the first laser_margin_track_m of a track the level is WARN until the smoothed margin per
     # end point over the best far place is at least laser_margin_unsure (None: not used). The level only.
