@@ -1799,22 +1799,20 @@ class _Replay:
         self.last_sure = not unsure
         if loc.fit_monitor_only and loc.fit_score is not None:
             unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
-        # a new track that a far place nearly ties (the level only, as every rule below)
-        compass_on = self.inputs.compass_t_ns.size > 0
-        level_bound = cfg.fit.monitor_margin_unsure_level
-        if new_track and level_bound is not None and compass_on:
+        # the level only, as every rule below: a new track that a far place nearly ties, and (opt-in, with a
+        # compass) an older track never reported sure, need a margin over the far places
+        level_bound: float | None = None
+        first_m = cfg.fit.monitor_margin_track_m
+        if self.inputs.compass_t_ns.size == 0:
+            if new_track and (first_m is None or loc.track_travel_m < first_m):
+                level_bound = cfg.fit.monitor_margin_unsure_level_no_compass
+        elif new_track:
+            level_bound = cfg.fit.monitor_margin_unsure_level
+        elif mode == MODE_TRACKING and loc.margin_bound is not None and not loc.track_reported_ok:
+            level_bound = cfg.fit.monitor_margin_level_until_sure
+        if level_bound is not None:
             m = loc.fit_margin_ema
             unsure = unsure or m is None or m < level_bound
-        until_sure = cfg.fit.monitor_margin_level_until_sure
-        if (until_sure is not None and compass_on and mode == MODE_TRACKING and not new_track
-                and loc.margin_bound is not None and not loc.track_reported_ok):  # fmt: skip
-            m = loc.fit_margin_ema  # an older track never reported sure: its first OK needs this margin
-            unsure = unsure or m is None or m < until_sure
-        level_nc, first_m = cfg.fit.monitor_margin_unsure_level_no_compass, cfg.fit.monitor_margin_track_m
-        first = new_track and (first_m is None or loc.track_travel_m < first_m)
-        if level_nc is not None and not compass_on and first:
-            m = loc.fit_margin_ema
-            unsure = unsure or m is None or m < level_nc
         ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
