@@ -199,6 +199,10 @@ def test_config_file_errors(tmp_path: Path) -> None:
     p.write_text("fit:\n  monitor_reference_min: 50\n  monitor_reference_updates: 10\n")
     with pytest.raises(ConfigError, match=r"loc.yaml:2:3: fit: monitor_reference_min \(50\) must be at most"):
         load_localizer_config(p)
+    # a credit for map-unknown cells that no ray reaches would silently do nothing
+    p.write_text("hybrid_map:\n  unknown_credit_free: 1\n")
+    with pytest.raises(ConfigError, match=r"loc.yaml:2:3: hybrid_map: .*need hybrid_map.through_unknown"):
+        load_localizer_config(p)
     p.write_text(LocalizerConfig().to_yaml())
     assert load_localizer_config(p) == LocalizerConfig()
 

@@ -172,6 +172,13 @@ class HybridMapConfig(_Model):
     through_unknown: bool = False
     cache: bool = True  # cache the built map under $HISTLOC_CACHE (default ~/.cache/histloc)
 
+    @model_validator(mode="after")
+    def _check(self) -> HybridMapConfig:
+        if (self.unknown_credit_occupied or self.unknown_credit_free) and not self.through_unknown:
+            # without it no ray reaches an unknown cell, and a credit would silently do nothing
+            raise ValueError("hybrid_map.unknown_credit_* need hybrid_map.through_unknown: true")
+        return self
+
 
 class MatchConfig(_Model):
     """Eq. 1-2: histogram matching."""

@@ -17,7 +17,8 @@ Cells the map does not know are not nothing to the sensor: through a door into a
 passes through map-unknown cells as if they were free, and the unknown cells it crosses are *unknown
 within reach* (W); the known cells beyond them are E and O as usual. (A ray that instead turned
 everything after its first unknown cell into W made the maps built from real logs, whose free space is
-speckled with single unknown cells, match anything: measured, README.) W cells count as U, and in addition
+speckled with single unknown cells, match anything: docs/localizer.md, "Map-unknown cells the sensor
+sees".) W cells count as U, and in addition
 ``unknown_credit_occupied`` x W is added to the O count and ``unknown_credit_free`` x W to the E count
 (rounded per column / row): with 0 and 0 the node is the paper's (eq. 1 finds nothing to match there),
 with p and 1 - p each W cell counts as the expected value of a cell occupied with probability p, with 1

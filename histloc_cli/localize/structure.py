@@ -132,9 +132,6 @@ def _smooth_circular(h: np.ndarray, kern: np.ndarray, half: int, out: np.ndarray
         out[i] = acc
 
 
-_KERNELS: dict[tuple[int, float], tuple[np.ndarray, int]] = {}
-
-
 def smooth_circular(hist: np.ndarray, sigma_bins: float) -> np.ndarray:
     """Circular Gaussian smoothing of a histogram (B,) with std ``sigma_bins`` (0: unchanged copy): the
     kernel truncated at 4 sigma (and at B / 2), normalized (``tests/naive_loc.smooth_circular`` is the same
@@ -143,18 +140,12 @@ def smooth_circular(hist: np.ndarray, sigma_bins: float) -> np.ndarray:
     if sigma_bins <= 0:
         return h.copy()
     nb = h.shape[0]
-    key = (nb, float(sigma_bins))
-    cached = _KERNELS.get(key)
-    if cached is None:
-        half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
-        k = np.arange(-half, half + 1, dtype=np.float64)
-        kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
-        kern /= kern.sum()
-        cached = (kern, half)
-        if len(_KERNELS) < 64:
-            _KERNELS[key] = cached
+    half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
+    k = np.arange(-half, half + 1, dtype=np.float64)
+    kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
+    kern /= kern.sum()
     out = np.empty(nb)
-    _smooth_circular(h, cached[0], cached[1], out)
+    _smooth_circular(h, kern, half, out)
     return out
 
 
