@@ -503,16 +503,15 @@ def boundary_direction_histogram(boundary, resolution_m, pair_min_m, pair_max_m,
 
 
 def smooth_circular(hist, sigma_bins):  # type: ignore[no-untyped-def]
-    """Twin of ``structure.smooth_circular``: the truncated, normalized Gaussian summed by ``np.roll``."""
+    """Twin of ``structure.smooth_circular``: its weights (``structure.gaussian_kernel``) summed by
+    ``np.roll`` copies, as the code before the compiled sum did."""
+    from histloc_cli.localize.structure import gaussian_kernel
+
     h = np.asarray(hist, dtype=np.float64)
     if sigma_bins <= 0:
         return h.copy()
-    nb = h.shape[0]
-    half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
-    k = np.arange(-half, half + 1, dtype=np.float64)
-    kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
-    kern /= kern.sum()
-    out = np.zeros(nb)
+    kern, half = gaussian_kernel(h.shape[0], sigma_bins)
+    out = np.zeros(h.shape[0])
     for off, wgt in zip(range(-half, half + 1), kern, strict=True):
         out += wgt * np.roll(h, off)
     return out

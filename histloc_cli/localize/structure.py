@@ -139,14 +139,19 @@ def smooth_circular(hist: np.ndarray, sigma_bins: float) -> np.ndarray:
     h = np.ascontiguousarray(hist, dtype=np.float64)
     if sigma_bins <= 0:
         return h.copy()
-    nb = h.shape[0]
+    kern, half = gaussian_kernel(h.shape[0], sigma_bins)
+    out = np.empty(h.shape[0])
+    _smooth_circular(h, kern, half, out)
+    return out
+
+
+def gaussian_kernel(nb: int, sigma_bins: float) -> tuple[np.ndarray, int]:
+    """The weights (2 half + 1,) of :func:`smooth_circular` for B = ``nb`` bins, and ``half``."""
     half = min(int(math.ceil(4 * sigma_bins)), nb // 2)
     k = np.arange(-half, half + 1, dtype=np.float64)
     kern = np.exp(-0.5 * (k / sigma_bins) ** 2)
     kern /= kern.sum()
-    out = np.empty(nb)
-    _smooth_circular(h, kern, half, out)
-    return out
+    return kern, half
 
 
 def circular_correlation(h_obs: np.ndarray, h_map: np.ndarray) -> np.ndarray:
