@@ -318,13 +318,14 @@ def test_kidnap_during_global_search_reinitializes_heading(smoke_grid) -> None: 
     assert float(np.median(yaw_off[window])) > 90.0
 
 
-@pytest.mark.parametrize("case", ["plain", "kidnap", "dropout"])
+@pytest.mark.parametrize("case", ["plain", "kidnap", "dropout", "kidnap, travel", "dropout, travel"])
 def test_fused_steps_step_gives_the_general_paths_numbers(
     smoke_grid, case: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]
     """step_kernels.tracking_step and search_step (the default) against position_update's general path:
     every output array equal, through the global search, tracking, soft-gating redraws, a failed gate after
-    a kidnap and a blind stretch."""
+    a kidnap and a blind stretch; ", travel": with gating.fail_travel_m 1.5 m (misses within that travel of
+    the last feasible update not counted; the compiled step runs those with its miss limit lifted)."""
     from histloc_cli.localize import pipeline
 
     kw = {
@@ -332,13 +333,13 @@ def test_fused_steps_step_gives_the_general_paths_numbers(
         "kidnap": {"kidnap": (30.0, (2.0, 1.2, math.pi / 2))},
         "dropout": {"dropout": (25.0, 33.0)},
     }
-    rec = naive_loc.synthetic_run(smoke_grid, LONG_ROUTE, seed=4, **kw[case])  # type: ignore[arg-type]
+    base, _, travel = case.partition(", ")
+    rec = naive_loc.synthetic_run(smoke_grid, LONG_ROUTE, seed=4, **kw[base])  # type: ignore[arg-type]
+    cfg = LocalizerConfig.model_validate({"gating": {"fail_travel_m": 1.5 if travel else 0.0}})
     runs = []
     for fused in (True, False):
         monkeypatch.setattr(pipeline, "FUSED_STEPS", fused)
-        runs.append(
-            localize_inputs(inputs_from_simulation(rec), config=LocalizerConfig(), record_timing=False)
-        )
+        runs.append(localize_inputs(inputs_from_simulation(rec), config=cfg, record_timing=False))
     fused_out, general = runs
     assert "tracking" in fused_out.diag_mode
     for f in dataclasses.fields(LocalizationRecord):
@@ -608,3 +609,20 @@ def test_an_old_track_a_far_place_fits_clearly_better_is_not_reported_sure() -> 
     d = out["default"]
     assert int(d[0].metadata["track_jumps"]) > 0 and d[1]["confidently_wrong_s"] < 1.0
     assert d[1]["recovered"] and d[1]["position_rmse_converged_m"] < 0.2
+
+
+def test_misses_while_the_robot_creeps_past_people_need_not_leave_a_right_track() -> None:
+    """scenarios/paper_office_changes.yaml, seed 9: people in the corridors and unmapped furniture; the robot
+    slows and waits behind a person, the sonar sees the person, the histogram gate misses 8 times in a row
+    while the robot has crept less than a metre, and a track within 0.5 m of the truth is sent back to the
+    global search (4 times by the defaults). With the opt-in gating.fail_travel_m 0.3 m, misses within 0.3 m
+    of odometry travel of the last feasible update do not count: no correct track is left, and nothing is at
+    level OK while more than 1 m off (measured over seeds 1-40: 89 -> 12 such false alarms)."""
+    from histloc_cli.scenario import load_scenario
+    from histloc_cli.simulate import simulate
+
+    run = simulate(load_scenario(DATA.parent / "scenarios" / "paper_office_changes.yaml"), seed=9)
+    out = _variants(run, {"default": "{}", "travel": "gating: {fail_travel_m: 0.3}"})
+    assert out["default"][2] >= 3
+    assert out["travel"][2] == 0
+    assert float(out["travel"][1]["confidently_wrong_s"]) == 0.0

@@ -166,6 +166,31 @@ def test_gating() -> None:
     assert not mon.record(0.3, False) and mon.record(0.3, False)
 
 
+def test_misses_count_only_beyond_the_travel_after_a_feasible_update() -> None:
+    """gating.fail_travel_m: a miss within that much odometry travel of the last feasible update does not
+    count toward fail_updates (standing, turning on the spot, creeping); a feasible update starts the
+    travel again; with 0 every miss counts."""
+    mon = FeasibilityMonitor(ratio=0.8, length=10, fail_updates=3, fail_travel_m=0.5)
+    for _ in range(5):
+        mon.moved(0.2)
+        assert not mon.record(0.5, True) and mon.travel_m == 0.0
+    for _ in range(20):  # standing: the misses do not count
+        mon.moved(0.0)
+        assert not mon.record(0.1, False)
+    assert mon.fails == 0 and mon.still
+    mon.moved(0.3)
+    assert not mon.record(0.1, False) and mon.fails == 0  # 0.3 m: still within the travel
+    for i in range(3):  # beyond 0.5 m every miss counts: three in a row fail the track
+        mon.moved(0.3)
+        assert mon.record(0.1, False) == (i == 2)
+    assert mon.fails == 3 and not mon.still
+    mon.moved(0.3)
+    assert not mon.record(0.5, True) and mon.fails == 0 and mon.travel_m == 0.0
+    plain = FeasibilityMonitor(ratio=0.8, length=10, fail_updates=3)
+    plain.record(0.5, True)
+    assert [plain.record(0.1, False) for _ in range(3)] == [False, False, True]  # moved or not
+
+
 def test_fit_reference_is_the_median_of_the_last_scores() -> None:
     ref = FitReference(length=5)
     assert ref.count == 0 and math.isnan(ref.median())

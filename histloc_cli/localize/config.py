@@ -275,6 +275,13 @@ class GatingConfig(_Model):
     feasible_mean_updates: Annotated[int, Field(ge=1)] = 20  # running-mean length [updates]
     fail_updates: Annotated[int, Field(ge=1)] = 8  # ... this many updates in a row -> global search again
     redraw_attempts: Annotated[int, Field(ge=0, le=100)] = 3  # soft-gating redraws per update
+    # A missed gate (histogram or 2-D fit) does not count toward fail_updates while the odometry has moved
+    # less than this since the last feasible update [m]: standing or creeping (a person in the way, a turn
+    # on the spot) the tracked position cannot have become wrong by much. 0 = every miss counts (the
+    # paper's rule; the default). Opt-in: 0.3 m removed 77 of paper_office_changes' 89 false alarms (seeds
+    # 1-40) but cost the no-compass office convergence and honesty on the Intel pseudo-sonar windows
+    # (docs/localizer.md, "Misses while the robot hardly moves").
+    fail_travel_m: NonNegFloat = 0.0
     # Leaving the track needs evidence that the robot is elsewhere: when the gate has failed fail_updates
     # times, a global step is run, and the track is kept (a false alarm; the monitor restarts) while the
     # tracked position's eq. 2 log-likelihood is at least the best node's farther than

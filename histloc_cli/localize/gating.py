@@ -42,20 +42,39 @@ def inside_gate(z: np.ndarray, x: np.ndarray, S: np.ndarray, *, gate_chi2: float
 
 
 class FeasibilityMonitor:
-    """Running mean of accepted match scores; counts infeasible updates in a row."""
+    """Running mean of accepted match scores; counts infeasible updates in a row.
 
-    def __init__(self, *, ratio: float, length: int, fail_updates: int) -> None:
+    ``fail_travel_m`` (``gating.fail_travel_m``): a miss while the odometry has moved less than this since the
+    last feasible update (:meth:`moved`) does not count toward ``fail_updates``. A robot that stands, turns
+    on the spot or creeps past a person cannot have left its tracked position by much without its wheels
+    saying so: such misses are the world changing, not the track. 0 = every miss counts (the paper's
+    rule); docs/localizer.md, "Misses while the robot hardly moves"."""
+
+    def __init__(self, *, ratio: float, length: int, fail_updates: int, fail_travel_m: float = 0.0) -> None:
         self.ratio = ratio
         self.length = length
         self.fail_updates = fail_updates
+        self.fail_travel_m = fail_travel_m
         self.mean = 0.0
         self.count = 0
         self.fails = 0
+        self.travel_m = 0.0  # odometry travel since the last feasible update (or the reset)
 
     def reset(self) -> None:
         self.mean = 0.0
         self.count = 0
         self.fails = 0
+        self.travel_m = 0.0
+
+    def moved(self, dist_m: float) -> None:
+        """The odometry's travel of this update, before it is recorded."""
+        self.travel_m += dist_m
+
+    @property
+    def still(self) -> bool:
+        """Whether the robot has moved less than ``fail_travel_m`` since the last feasible update (a miss
+        now does not count)."""
+        return self.travel_m < self.fail_travel_m
 
     def feasible(self, score: float) -> bool:
         """Whether ``score`` is feasible against the running mean (always, until the mean exists)."""
@@ -65,9 +84,10 @@ class FeasibilityMonitor:
         """Record an update; returns True when the tracked hypothesis has failed (go global)."""
         if ok:
             self.fails = 0
+            self.travel_m = 0.0
             self.count = min(self.count + 1, self.length)
             self.mean += (score - self.mean) / self.count
-        else:
+        elif not self.still:
             self.fails += 1
         return self.fails >= self.fail_updates
 

@@ -119,6 +119,10 @@ class _Odometry:
         )
 
 
+#: The compiled tracking step's limit of misses in a row while a miss does not count (gating.fail_travel_m).
+_NEVER_FAILS = 1 << 62
+
+
 def _wrap(a: float) -> float:
     """Angle [rad] wrapped to [-pi, pi) (scalar twin of :func:`ovt.wrap_angle`)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
@@ -251,6 +255,7 @@ class _Localizer:
             ratio=cfg.gating.feasible_ratio,
             length=cfg.gating.feasible_mean_updates,
             fail_updates=cfg.gating.fail_updates,
+            fail_travel_m=cfg.gating.fail_travel_m,
         )
         self.prev_polar: np.ndarray | None = None
         self.last_node_log_l: np.ndarray | None = None
@@ -303,7 +308,8 @@ class _Localizer:
         fc = cfg.fit
         self.fit_monitor = FeasibilityMonitor(ratio=fc.feasible_ratio,
                                               length=cfg.gating.feasible_mean_updates,
-                                              fail_updates=fc.fail_updates)  # fmt: skip
+                                              fail_updates=fc.fail_updates,
+                                              fail_travel_m=cfg.gating.fail_travel_m)  # fmt: skip
 
     # -------------------------------------------------------------------------------- matching
 
@@ -403,6 +409,7 @@ class _Localizer:
         the gate has failed ``fail_updates`` times in a row."""
         cfg, g, st = self.cfg, self.cfg.gating, self.hyps.state
         mon = self.monitor
+        still, fails0 = mon.still, mon.fails
         mean = np.array([mon.mean])
         counts = np.array([mon.count, mon.fails], dtype=np.int64)
         x_out, P_out, mu_out = np.empty_like(st.x), np.empty_like(st.P), np.empty_like(st.mu)
@@ -423,7 +430,7 @@ class _Localizer:
             self.scale**2,
             g.feasible_ratio,
             g.feasible_mean_updates,
-            g.fail_updates,
+            _NEVER_FAILS if still else g.fail_updates,
             g.redraw_attempts,
             mean,
             counts,
@@ -434,6 +441,10 @@ class _Localizer:
             Pc,
         )
         mon.mean, mon.count, mon.fails = float(mean[0]), int(counts[0]), int(counts[1])
+        if mon.fails == 0:
+            mon.travel_m = 0.0
+        elif still:
+            mon.fails = fails0  # a miss within fail_travel_m of the last feasible update does not count
         if status != TRACK_OK:
             return False
         self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
@@ -563,6 +574,9 @@ class _Localizer:
         cfg = self.cfg
         hyps = self.hyps
         log_l = np.zeros(0)
+        if self.mode == MODE_TRACKING and have_data:
+            self.monitor.moved(dist_m)
+            self.fit_monitor.moved(dist_m)
         if (
             have_data
             and self.fused_steps
@@ -572,7 +586,8 @@ class _Localizer:
         ):
             if self._tracking_step(hx, hy, u, dist_m):
                 self.fit_update(None)
-                if self.fit_monitor.fails >= self.fit_monitor.fail_updates:
+                fm = self.fit_monitor
+                if fm.fails >= fm.fail_updates:
                     # the misses start again (the running mean stays: a false alarm keeps its history)
                     self.fit_monitor.fails = 0
                     if not self.false_alarm(hx, hy, fit_failed=True):
