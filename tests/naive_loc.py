@@ -412,9 +412,12 @@ def imm_combine(x, P, mu):  # type: ignore[no-untyped-def]
     return xc, Pc
 
 
-def node_match(node_hx, node_hy, node, hx, hy, pad, center, half, subcell, kappa, res, s_min, s_max):  # type: ignore[no-untyped-def]
+def node_match(  # type: ignore[no-untyped-def]
+    node_hx, node_hy, node, hx, hy, pad, center, half, subcell, kappa, res, s_min, s_max, spread_max=0.0
+):
     """Twin of ``histograms._node_match``: eq. 1 per shift with :func:`match_score`, then the best shift and
-    the Laplace std of (M / M*)^kappa per axis."""
+    the Laplace std of (M / M*)^kappa per axis (with ``spread`` at least its weighted spread about the best
+    shift, capped at ``spread_max`` > 0, by numpy)."""
     out = np.zeros((2, 4))
     for axis, (node_h, cur_h) in enumerate(((node_hx, hx), (node_hy, hy))):
         c = min(max(center[axis], -pad), pad)
@@ -427,6 +430,11 @@ def node_match(node_hx, node_hy, node, hx, hy, pad, center, half, subcell, kappa
             curv = kappa * (2 * scores[i] - scores[i - 1] - scores[i + 1]) / max(scores[i], 1)
             if curv > 0:
                 sigma = min(max(res / math.sqrt(curv), s_min), s_max)
+                if spread_max > 0:
+                    w = (scores.astype(float) / float(scores[i])) ** kappa
+                    off = np.arange(len(scores)) - i
+                    width = res * math.sqrt(float(np.sum(w * off**2) / np.sum(w)))
+                    sigma = max(sigma, min(width, spread_max))
         out[axis] = (lo + p[0], b[0], scores[c - lo], sigma)
     return out
 

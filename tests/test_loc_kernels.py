@@ -306,12 +306,14 @@ def test_node_match_matches_naive() -> None:
         half = (int(gen.integers(0, pad + 2)), int(gen.integers(0, pad + 2)))
         kappa = float(gen.uniform(0.5, 10))
         subcell = bool(case % 3)
+        spread = (0.0, 0.4, 2.0)[(case // 2) % 3]  # imm.spread_sigma_max_m off, below and above sigma_max_m
         got = histograms.node_match(
             node_hx, node_hy, node, hx, hy, pad=pad, center_cells=center, half_cells=half,
             subcell=subcell, kappa=kappa, resolution_m=0.1, sigma_min_m=0.08, sigma_max_m=1.0,
+            spread_max_m=spread,
         )  # fmt: skip
         want = naive_loc.node_match(
-            node_hx, node_hy, node, hx, hy, pad, center, half, subcell, kappa, 0.1, 0.08, 1.0
+            node_hx, node_hy, node, hx, hy, pad, center, half, subcell, kappa, 0.1, 0.08, 1.0, spread
         )
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 

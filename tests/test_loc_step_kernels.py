@@ -222,11 +222,12 @@ def test_window_match_equals_gate_node_match_and_ellipse() -> None:
             S = a @ a.T + 0.01 * np.eye(2)
             widen = int(gen.integers(1, 4))
             gate, kappa, subcell = float(gen.uniform(2, 12)), float(gen.uniform(1, 10)), bool(case % 2)
+            spread = (0.0, 0.5)[(case // 2) % 2]
             out = np.empty(6)
             inside = step_kernels.window_match(
                 (node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, *hmap.lattice_origin_m,
                  hmap.params.node_spacing_m), hx, hy, xp, S, widen,
-                (pad, res, gate, 1, pad, subcell, kappa, 0.05, 1.0), 1e-4, out,
+                (pad, res, gate, 1, pad, subcell, kappa, 0.05, 1.0, spread), 1e-4, out,
             )  # fmt: skip
             node = hmap.nearest_node(float(xp[0]), float(xp[1]))
             if node < 0:
@@ -238,7 +239,7 @@ def test_window_match_equals_gate_node_match_and_ellipse() -> None:
             r = histograms.node_match(
                 node_hx, node_hy, node, hx, hy, pad=pad, center_cells=(round(off[0]), round(off[1])),
                 half_cells=(gx, gy), subcell=subcell, kappa=kappa, resolution_m=res, sigma_min_m=0.05,
-                sigma_max_m=1.0,
+                sigma_max_m=1.0, spread_max_m=spread,
             )  # fmt: skip
             z = hmap.node_xy_m[node] + r[:, 0] * res
             np.testing.assert_array_equal(out[:2], z)
@@ -389,8 +390,8 @@ def test_search_step_equals_the_step_by_step_hypothesis_loop() -> None:
             step_kernels.search_step(
                 x, P, mu, trans, u, q, R0,
                 (node_hx, node_hy, *major, hmap.lattice_index, hmap.node_xy_m, ox, oy,
-                 hmap.params.node_spacing_m), hx, hy, (pad, res, 9.0, 1, pad, True, kappa, sigma, sigma_max),
-                laplace, scale2, *got, log_l,
+                 hmap.params.node_spacing_m), hx, hy,
+                (pad, res, 9.0, 1, pad, True, kappa, sigma, sigma_max, 0.0), laplace, scale2, *got, log_l,
             )  # fmt: skip
             np.testing.assert_array_equal(log_l, want_l)
             for g, wv in zip(got, [want.x, want.P, want.mu, *want.combined()], strict=True):

@@ -720,3 +720,40 @@ def test_signed_odometry_against_a_step_by_step_twin() -> None:
             want.append(np.array([want[-1][0] + d[0], want[-1][1] + d[1], pose[k + 1, 2]]))
         np.testing.assert_allclose(got, np.array(want), atol=1e-9)
         assert int(mask.sum()) == flips
+
+
+def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
+    intel_slice: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """imm.spread_sigma_max_m (off by default): on the real Intel log as pseudo-sonars (200 s) the tracked
+    match's noise is widened to the score curve's spread, so the tracked position's covariance is wider and
+    the estimates differ; on the laser log only imm.spread_sigma_max_m_laser applies (the sonar bound alone
+    changes nothing there)."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    raw, cor = _intel_slice(tmp_path, 200.0)
+    sonar = tmp_path / "sonar.mcap"
+    write_recorded(import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)[0], sonar)
+    out = {}
+    for name, text in (("default", "{}"), ("spread", "imm: {spread_sigma_max_m: 1.0}")):
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(sonar, cfg), config=cfg, record_timing=False)
+    modes = {k: np.array(r.diag_mode) for k, r in out.items()}
+    both = (modes["default"] == "tracking") & (modes["spread"] == "tracking")
+    assert both.sum() > 15
+    std = {k: np.sqrt(r.pose_cov[both, 1, 1] + r.pose_cov[both, 0, 0]) for k, r in out.items()}
+    assert float(np.median(std["spread"])) > float(np.median(std["default"]))
+    assert not np.array_equal(out["spread"].pose, out["default"].pose)
+
+    laser = tmp_path / "laser.mcap"
+    write_recorded(import_carmen(intel_slice[0], truth_path=intel_slice[1], map_path=INTEL_MAP)[0], laser)
+    runs = {}
+    for name, text in (("default", "{}"), ("sonar bound", "imm: {spread_sigma_max_m: 1.0}"),
+                       ("laser bound", "imm: {spread_sigma_max_m_laser: 1.0}")):  # fmt: skip
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            runs[name] = localize_inputs(read_inputs(laser, cfg), config=cfg, record_timing=False)
+    np.testing.assert_array_equal(runs["sonar bound"].pose, runs["default"].pose)
+    assert not np.array_equal(runs["laser bound"].pose_cov, runs["default"].pose_cov)

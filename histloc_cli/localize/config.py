@@ -228,6 +228,14 @@ class ImmConfig(_Model):
     # per axis, the std is widened to the Laplace approximation of the likelihood around the best shift
     # (flat score curve = ambiguous along that axis, e.g. along a corridor); capped here
     laplace_noise: bool = True
+    # ... and to the spread of the likelihood over the validation window about the best shift, up to this
+    # std [m] (0 = off): a curve with a sharp local peak among shifts nearly as good is as unsure as it is
+    # wide (a corridor seen along its length, a wall at a slant to the map's axes); for sonar logs, and for
+    # laser logs (whose 2-D fit tracks) separately. docs/localizer.md, "The match's spread as its noise".
+    spread_sigma_max_m: NonNegFloat = 0.0
+    spread_sigma_max_m_laser: NonNegFloat = 0.0
+    # ... only for a track once it has been reported sure (level OK); a new track's matches move it as before
+    spread_sure_only: bool = False
     measurement_sigma_max_m: Sigma = 1.0
     initial_sigma_m: Sigma = 0.3  # std of a new hypothesis drawn from a node match
 

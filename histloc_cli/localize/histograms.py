@@ -257,6 +257,7 @@ def _axis_match(
     res_m: float,
     sigma_min_m: float,
     sigma_max_m: float,
+    spread_max_m: float,
     out: np.ndarray,
 ) -> None:
     """Eq. 1 of one node along one axis over the validation window ``[c - half, c + half]`` (clipped to
@@ -266,6 +267,10 @@ def _axis_match(
     1. the best count M*; 2. the count at the predicted shift c;
     3. the Laplace std [m] of (M / M*)^kappa at the peak: res / sqrt(kappa (2 M* - M_l - M_r) / M*),
        clamped to [sigma_min_m, sigma_max_m]; sigma_max_m if the peak is on the window border or flat.
+       With ``spread_max_m`` > 0 at least the spread of w_s = (M_s / M*)^kappa over the window about the
+       best shift, res sqrt(sum w_s (s - s*)^2 / sum w_s), capped at spread_max_m: a curve with a sharp
+       local peak but other shifts nearly as good (a corridor seen along its length) is as unsure as it
+       is wide.
     """
     c = min(max(c, -pad), pad)
     lo = max(c - half, -pad)
@@ -304,6 +309,17 @@ def _axis_match(
         curv = kappa * (2.0 * mid - float(scores[i - 1]) - float(scores[i + 1])) / max(mid, 1.0)
         if curv > 0.0:
             sigma = min(max(res_m / math.sqrt(curv), sigma_min_m), sigma_max_m)
+            if spread_max_m > 0.0:
+                sw = 0.0
+                s2 = 0.0
+                for s in range(n_s):
+                    w = (float(scores[s]) / mid) ** kappa
+                    sw += w
+                    s2 += w * float((s - i) * (s - i))
+                width = res_m * math.sqrt(s2 / sw)
+                width = min(width, spread_max_m)
+                if width > sigma:
+                    sigma = width
     out[3] = sigma
 
 
@@ -324,11 +340,13 @@ def _node_match(
     res_m: float,
     sigma_min_m: float,
     sigma_max_m: float,
+    spread_max_m: float,
     out: np.ndarray,
 ) -> None:
     """:func:`_axis_match` for x (out[0, :]) and y (out[1, :]); out float64 (2, 4)."""
-    _axis_match(node_hx, node, hx, pad, cx, gx, subcell, kappa, res_m, sigma_min_m, sigma_max_m, out[0])
-    _axis_match(node_hy, node, hy, pad, cy, gy, subcell, kappa, res_m, sigma_min_m, sigma_max_m, out[1])
+    lo, hi = sigma_min_m, sigma_max_m
+    _axis_match(node_hx, node, hx, pad, cx, gx, subcell, kappa, res_m, lo, hi, spread_max_m, out[0])
+    _axis_match(node_hy, node, hy, pad, cy, gy, subcell, kappa, res_m, lo, hi, spread_max_m, out[1])
 
 
 def node_match(
@@ -346,10 +364,12 @@ def node_match(
     resolution_m: float,
     sigma_min_m: float,
     sigma_max_m: float,
+    spread_max_m: float = 0.0,
 ) -> np.ndarray:
     """Eq. 1 of one node inside a validation box, both axes: float64 (2, 4), per axis (x, y) the best shift
-    [cells from the node], best count M*, count at the predicted shift, Laplace std [m] (see
-    :func:`_axis_match`). ``node_h*`` int16 (n + 2 pad, 3, N), ``hx``/``hy`` int32 (n, 3)."""
+    [cells from the node], best count M*, count at the predicted shift, Laplace std [m] (at least the
+    curve's spread, up to ``spread_max_m`` > 0; see :func:`_axis_match`). ``node_h*`` int16 (n + 2 pad, 3, N),
+    ``hx``/``hy`` int32 (n, 3)."""
     n = hx.shape[0]
     if hx.shape != (n, 3) or hy.shape != (n, 3):
         raise ValueError(f"hx and hy must be (n, 3), got {hx.shape} and {hy.shape}")
@@ -376,6 +396,7 @@ def node_match(
         float(resolution_m),
         float(sigma_min_m),
         float(sigma_max_m),
+        float(spread_max_m),
         out,
     )
     return out

@@ -180,6 +180,7 @@ class _Localizer:
         self.q_floor = np.array([m.sigma_floor_m for m in cfg.imm.models])
         self.q_per_m = np.array([m.sigma_per_m for m in cfg.imm.models])
         self.R = np.eye(2) * cfg.imm.measurement_sigma_m**2
+        self.spread_max_m = cfg.imm.spread_sigma_max_m
         self.w = np.array(cfg.match.channel_weights, dtype=np.int32)
         # weighted copies: min(w a, w b) = w min(a, b), so weighting the histograms weights eq. 1's terms
         self.node_hx = (hmap.hx * self.w[None, :, None].astype(np.int16)).astype(np.int16)
@@ -199,9 +200,12 @@ class _Localizer:
         ox, oy = hmap.lattice_origin_m
         self._map_args = (self.node_hx, self.node_hy, *self.major, hmap.lattice_index, hmap.node_xy_m, ox, oy,
                           hmap.params.node_spacing_m)  # fmt: skip
+        spread_new = 0.0 if ic.spread_sure_only else self.spread_max_m
         self._match_args = (self.pad, self.res, g.gate_chi2, g.min_gate_cells, g.max_gate_cells,
                             cfg.match.subcell, self.kappa, ic.measurement_sigma_m,
-                            ic.measurement_sigma_max_m)  # fmt: skip
+                            ic.measurement_sigma_max_m, spread_new)  # fmt: skip
+        # imm.spread_sure_only: the spread widens the noise of a track once it has been reported sure
+        self._match_args_sure = (*self._match_args[:-1], self.spread_max_m)
         self.fused_steps = FUSED_STEPS
         # the lattice points that hold a node (flat indices into lattice_index, row-major) and their node
         # ids, once per replay instead of once per belief image
@@ -323,7 +327,7 @@ class _Localizer:
         out = self._match_out
         # the box of the validation ellipse (a redraw widens it, never past the cube P of max_gate_cells),
         # the nearest node, eq. 1 over the box per axis, the ellipse test: one compiled call
-        inside = window_match(self._map_args, hx, hy, xp, S, widen, self._match_args, self.scale**2, out)
+        inside = window_match(self._map_args, hx, hy, xp, S, widen, self.match_args(), self.scale**2, out)
         if math.isnan(out[0]):  # no node near xp
             return None
         sigma = out[4:6].copy() if imm_cfg.laplace_noise else np.full(2, imm_cfg.measurement_sigma_m)
@@ -363,6 +367,7 @@ class _Localizer:
             resolution_m=self.res,
             sigma_min_m=imm_cfg.measurement_sigma_m,
             sigma_max_m=imm_cfg.measurement_sigma_max_m,
+            spread_max_m=self.match_args()[-1],
         )
         zs = xp + res[:, 0] * self.res
         sigma = res[:, 3] if imm_cfg.laplace_noise else np.full(2, imm_cfg.measurement_sigma_m)
@@ -403,6 +408,11 @@ class _Localizer:
         self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
         return log_l
 
+    def match_args(self) -> tuple:
+        """The gate and eq. 2 settings of a windowed match now (the spread bound of a sure track may differ:
+        ``imm.spread_sure_only``)."""
+        return self._match_args_sure if self.track_reported_ok else self._match_args
+
     def _tracking_step(self, hx: np.ndarray, hy: np.ndarray, u: np.ndarray, dist_m: float) -> bool:
         """:meth:`position_update` of the one tracked hypothesis in one compiled call
         (:func:`step_kernels.tracking_step`; the same numbers as the general path, tested). False when
@@ -425,7 +435,7 @@ class _Localizer:
             self._map_args,
             hx,
             hy,
-            self._match_args,
+            self.match_args(),
             cfg.imm.laplace_noise,
             self.scale**2,
             g.feasible_ratio,
@@ -952,6 +962,10 @@ def localize_inputs(
         # a laser log matches with its own channel weights (the configuration stored says what was used)
         match = cfg.match.model_copy(update={"channel_weights": cfg.match.channel_weights_laser})
         cfg = cfg.model_copy(update={"match": match})
+    if inputs.reading_is_laser.any() and cfg.imm.spread_sigma_max_m_laser != cfg.imm.spread_sigma_max_m:
+        # and its own bound on the match's spread as its noise (imm.spread_sigma_max_m_laser)
+        imm_cfg = cfg.imm.model_copy(update={"spread_sigma_max_m": cfg.imm.spread_sigma_max_m_laser})
+        cfg = cfg.model_copy(update={"imm": imm_cfg})
     hmap = (
         hybrid_map
         if hybrid_map is not None

@@ -267,16 +267,16 @@ def window_match(
     ``maps`` = (node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lattice_ox,
     lattice_oy, spacing_m): the hybrid map's weighted histograms (L, 3, N), their node-major copies
     (:func:`_node_major`) and the node lattice; ``match`` = (pad, res_m, gate_chi2, min_cells, max_cells,
-    subcell, kappa, sigma_min_m, sigma_max_m): the gate and eq. 2 settings (pipeline builds both once per
-    replay; :func:`tracking_step` and :func:`search_step` take the same two tuples). The validation box of
-    innovation covariance S (2, 2) around the prediction xp (2,) (gating.py), widened ``widen`` times but
-    never past ``max_cells``, is searched at the node nearest xp (eq. 1).
+    subcell, kappa, sigma_min_m, sigma_max_m, spread_max_m): the gate and eq. 2 settings (pipeline builds both
+    once per replay; :func:`tracking_step` and :func:`search_step` take the same two tuples). The
+    validation box of innovation covariance S (2, 2) around the prediction xp (2,) (gating.py), widened
+    ``widen`` times but never past ``max_cells``, is searched at the node nearest xp (eq. 1).
     Fills out float64 (6,): matched position x, y [m], score, score at the prediction, std x, y [m];
     returns whether the match lies inside the (widened) validation ellipse. Returns False with out[0] =
     nan when no node is near xp.
     """
     node_hx, node_hy, major_hx, major_hy, major_ok, lattice_index, node_xy_m, lat_ox, lat_oy, spacing_m = maps
-    pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_min_m, sigma_max_m = match
+    pad, res_m, gate_chi2, min_cells, max_cells, subcell, kappa, sigma_min_m, sigma_max_m, spread_m = match
     gx = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[0, 0], 0.0)) / res_m), min_cells), max_cells))
     gy = int(min(max(math.ceil(math.sqrt(max(gate_chi2 * S[1, 1], 0.0)) / res_m), min_cells), max_cells))
     gx = min(gx * widen, max_cells)
@@ -306,6 +306,7 @@ def window_match(
         res_m,
         sigma_min_m,
         sigma_max_m,
+        spread_m,
         res,
     )
     zx = ox + res[0, 0] * res_m
