@@ -736,16 +736,21 @@ def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     sonar = tmp_path / "sonar.mcap"
     write_recorded(import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)[0], sonar)
     out = {}
-    for name, text in (("default", "{}"), ("spread", "imm: {spread_sigma_max_m: 1.0}")):
+    for name, text in (("default", "{}"), ("spread", "imm: {spread_sigma_max_m: 1.0}"),
+                       ("sure only", "imm: {spread_sigma_max_m: 1.0, spread_sure_only: true}")):  # fmt: skip
         cfg = parse_localizer_config(text)
         with pytest.warns(UserWarning, match="no compass"):
             out[name] = localize_inputs(read_inputs(sonar, cfg), config=cfg, record_timing=False)
     modes = {k: np.array(r.diag_mode) for k, r in out.items()}
     both = (modes["default"] == "tracking") & (modes["spread"] == "tracking")
     assert both.sum() > 15
-    std = {k: np.sqrt(r.pose_cov[both, 1, 1] + r.pose_cov[both, 0, 0]) for k, r in out.items()}
+    cov = {k: out[k].pose_cov[both] for k in ("default", "spread")}
+    std = {k: np.sqrt(c[:, 0, 0] + c[:, 1, 1]) for k, c in cov.items()}
     assert float(np.median(std["spread"])) > float(np.median(std["default"]))
     assert not np.array_equal(out["spread"].pose, out["default"].pose)
+    # imm.spread_sure_only: the same as the default until a track is first reported sure (level OK)
+    first_ok = int(np.flatnonzero(out["default"].diag_level == 0)[0])
+    np.testing.assert_array_equal(out["sure only"].pose[: first_ok + 1], out["default"].pose[: first_ok + 1])
 
     laser = tmp_path / "laser.mcap"
     write_recorded(import_carmen(intel_slice[0], truth_path=intel_slice[1], map_path=INTEL_MAP)[0], laser)
