@@ -10,6 +10,7 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -451,19 +452,11 @@ def test_intel_slice_fit_rules(intel_slice: tuple[Path, Path], tmp_path: Path) -
 
 def _laser_slice_runs(intel_slice: tuple[Path, Path], tmp_path: Path, variants: dict[str, str]) -> dict:
     """The Intel laser slice imported and localized once per config text (name -> LocalizerRecord)."""
-    from histloc_cli.localize import localize_inputs, parse_localizer_config
-    from histloc_cli.localize.inputs import read_inputs
-
     raw, cor = intel_slice
     log, _ = import_carmen(raw, truth_path=cor, map_path=INTEL_MAP)
     run = tmp_path / "slice.mcap"
     write_recorded(log, run)
-    out = {}
-    for name, text in variants.items():
-        cfg = parse_localizer_config(text)
-        with pytest.warns(UserWarning, match="no compass"):
-            out[name] = localize_inputs(read_inputs(run, cfg), config=cfg, record_timing=False)
-    return out
+    return _replays(run, variants)
 
 
 def test_intel_slice_drift_is_not_learnt_where_the_laser_fit_tracks(
@@ -721,6 +714,18 @@ def test_signed_odometry_against_a_step_by_step_twin() -> None:
         np.testing.assert_allclose(got, np.array(want), atol=1e-9)
         assert int(mask.sum()) == flips
 
+def _replays(log: Path, configs: dict[str, str]) -> dict[str, Any]:
+    """Each named localizer configuration (YAML) replayed on the recorded ``log`` (no compass)."""
+    from histloc_cli.localize import localize_inputs, parse_localizer_config
+    from histloc_cli.localize.inputs import read_inputs
+
+    out = {}
+    for name, text in configs.items():
+        cfg = parse_localizer_config(text)
+        with pytest.warns(UserWarning, match="no compass"):
+            out[name] = localize_inputs(read_inputs(log, cfg), config=cfg, record_timing=False)
+    return out
+
 
 def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     intel_slice: tuple[Path, Path], tmp_path: Path
@@ -729,18 +734,12 @@ def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     match's noise is widened to the score curve's spread, so the tracked position's covariance is wider and
     the estimates differ; on the laser log only imm.spread_sigma_max_m_laser applies (the sonar bound alone
     changes nothing there)."""
-    from histloc_cli.localize import localize_inputs, parse_localizer_config
-    from histloc_cli.localize.inputs import read_inputs
-
     raw, cor = _intel_slice(tmp_path, 200.0)
     sonar = tmp_path / "sonar.mcap"
     write_recorded(import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)[0], sonar)
-    out = {}
-    for name, text in (("default", "{}"), ("spread", "imm: {spread_sigma_max_m: 1.0}"),
-                       ("sure only", "imm: {spread_sigma_max_m: 1.0, spread_sure_only: true}")):  # fmt: skip
-        cfg = parse_localizer_config(text)
-        with pytest.warns(UserWarning, match="no compass"):
-            out[name] = localize_inputs(read_inputs(sonar, cfg), config=cfg, record_timing=False)
+    spread = "imm: {spread_sigma_max_m: 1.0"
+    out = _replays(sonar, {"default": "{}", "spread": f"{spread}}}",
+                           "sure only": f"{spread}, spread_sure_only: true}}"})  # fmt: skip
     modes = {k: np.array(r.diag_mode) for k, r in out.items()}
     both = (modes["default"] == "tracking") & (modes["spread"] == "tracking")
     assert both.sum() > 15
@@ -752,13 +751,8 @@ def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     first_ok = int(np.flatnonzero(out["default"].diag_level == 0)[0])
     np.testing.assert_array_equal(out["sure only"].pose[: first_ok + 1], out["default"].pose[: first_ok + 1])
 
-    laser = tmp_path / "laser.mcap"
-    write_recorded(import_carmen(intel_slice[0], truth_path=intel_slice[1], map_path=INTEL_MAP)[0], laser)
-    runs = {}
-    for name, text in (("default", "{}"), ("sonar bound", "imm: {spread_sigma_max_m: 1.0}"),
-                       ("laser bound", "imm: {spread_sigma_max_m_laser: 1.0}")):  # fmt: skip
-        cfg = parse_localizer_config(text)
-        with pytest.warns(UserWarning, match="no compass"):
-            runs[name] = localize_inputs(read_inputs(laser, cfg), config=cfg, record_timing=False)
+    bounds = {"default": "{}", "sonar bound": "imm: {spread_sigma_max_m: 1.0}",
+              "laser bound": "imm: {spread_sigma_max_m_laser: 1.0}"}  # fmt: skip
+    runs = _laser_slice_runs(intel_slice, tmp_path, bounds)
     np.testing.assert_array_equal(runs["sonar bound"].pose, runs["default"].pose)
     assert not np.array_equal(runs["laser bound"].pose_cov, runs["default"].pose_cov)
