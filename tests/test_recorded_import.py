@@ -738,8 +738,9 @@ def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     sonar = tmp_path / "sonar.mcap"
     write_recorded(import_carmen(raw, truth_path=cor, map_path=INTEL_MAP, sonar_from_laser=True)[0], sonar)
     spread = "imm: {spread_sigma_max_m: 1.0"
-    out = _replays(sonar, {"default": "{}", "spread": f"{spread}}}",
-                           "sure only": f"{spread}, spread_sure_only: true}}"})  # fmt: skip
+    sure = f"{spread}, spread_sure_only: true"
+    out = _replays(sonar, {"default": "{}", "spread": f"{spread}}}", "sure only": f"{sure}}}",
+                           "pull": f"{sure}, spread_pull_unsure_m: 0.01}}"})  # fmt: skip
     modes = {k: np.array(r.diag_mode) for k, r in out.items()}
     both = (modes["default"] == "tracking") & (modes["spread"] == "tracking")
     assert both.sum() > 15
@@ -750,6 +751,11 @@ def test_the_match_spread_as_noise_on_sonar_and_laser_logs(
     # imm.spread_sure_only: the same as the default until a track is first reported sure (level OK)
     first_ok = int(np.flatnonzero(out["default"].diag_level == 0)[0])
     np.testing.assert_array_equal(out["sure only"].pose[: first_ok + 1], out["default"].pose[: first_ok + 1])
+    # imm.spread_pull_unsure_m: the level only (the same estimates), OK turned into WARN where the matches
+    # pull the spread-noise estimate by more than the bound, never the other way
+    np.testing.assert_array_equal(out["pull"].pose, out["sure only"].pose)
+    assert np.all(out["pull"].diag_level >= out["sure only"].diag_level)
+    assert int(np.sum(out["pull"].diag_level == 0)) < int(np.sum(out["sure only"].diag_level == 0))
 
     bounds = {"default": "{}", "sonar bound": "imm: {spread_sigma_max_m: 1.0}",
               "laser bound": "imm: {spread_sigma_max_m_laser: 1.0}"}  # fmt: skip

@@ -236,6 +236,10 @@ class ImmConfig(_Model):
     spread_sigma_max_m_laser: NonNegFloat = 0.0
     # ... only for a track once it has been reported sure (level OK); a new track's matches move it as before
     spread_sure_only: bool = False
+    # With the spread on: level WARN while the matches' pull on the tracked position (match minus estimate,
+    # smoothed with weight 0.3 per update) is longer than this [m]: the estimate keeps its odometry, but it
+    # does not claim to be sure while the evidence puts the robot elsewhere. None = off.
+    spread_pull_unsure_m: PosFloat | None = None
     measurement_sigma_max_m: Sigma = 1.0
     initial_sigma_m: Sigma = 0.3  # std of a new hypothesis drawn from a node match
 

@@ -285,6 +285,7 @@ class _Localizer:
         # this track has been reported as sure (level OK); kept while the search after its loss goes on, where
         # it selects structure.lost_search_gate_deg and structure.lost_new_weight
         self.track_reported_ok = False
+        self.pull_ema: np.ndarray | None = None  # imm.spread_pull_unsure_m: the smoothed match - estimate
         self.heading_filter: HeadingFilter | None = None  # structure.filter: the tracked heading's belief
         self.n_false_alarms = 0  # failed gates overruled by the exit challenger
         self.challenge_count = 0
@@ -407,6 +408,19 @@ class _Localizer:
         )
         self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
         return log_l
+
+    def note_pull(self, hx: np.ndarray, hy: np.ndarray) -> None:
+        """imm.spread_pull_unsure_m: the match at the tracked estimate against the estimate, smoothed
+        (level only; nothing else reads it)."""
+        if self.cfg.imm.spread_pull_unsure_m is None or self.match_args()[-1] <= 0.0 or len(self.hyps) != 1:
+            self.pull_ema = None
+            return
+        xy, P = self.hyps.state.combined()
+        m = self.match_in_window(hx, hy, xy[0], P[0] + self.R)
+        if m is None:
+            return
+        d = m.z - xy[0]
+        self.pull_ema = d if self.pull_ema is None else 0.7 * self.pull_ema + 0.3 * d
 
     def match_args(self) -> tuple:
         """The gate and eq. 2 settings of a windowed match now (the spread bound of a sure track may differ:
@@ -909,6 +923,7 @@ class _Localizer:
             # the pose is uniquely determined: keep only the cube P around the estimate
             self.mode = MODE_TRACKING
             self.track_reported_ok = self.jumped = False
+            self.pull_ema = None
             self.hyps.keep(np.array([self.hyps.best()], dtype=np.int64))
             self.hyps.log_p = np.zeros(1)
             self.monitor.reset()
@@ -1463,6 +1478,7 @@ class _Replay:
             loc.last_log_mass = self.heading_evidence(loc, k, placed)
         if have_data and was == MODE_TRACKING and loc.mode == MODE_TRACKING:
             loc.challenge(hx, hy)
+            loc.note_pull(hx, hy)
         if was == MODE_TRACKING and loc.mode == MODE_GLOBAL:
             loc.lost_track = True
         if have_data:
@@ -1842,6 +1858,10 @@ class _Replay:
         if level_bound is not None:
             m = loc.fit_margin_ema
             unsure = unsure or m is None or m < level_bound
+        pull = cfg.imm.spread_pull_unsure_m
+        if pull is not None and loc.pull_ema is not None:
+            # the matches put the robot elsewhere than the spread-noise estimate (level only)
+            unsure = unsure or float(np.hypot(*loc.pull_ema)) > pull
         ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
         if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
                 and loc.travel_since_global_m < ok_travel):  # fmt: skip
