@@ -76,6 +76,14 @@ class FeasibilityMonitor:
         now does not count)."""
         return self.travel_m < self.fail_travel_m
 
+    def settle(self, fails: int, *, fails_before: int, still: bool) -> None:
+        """The misses in a row after an update :meth:`record` did not see (the compiled tracking step counts
+        every miss, run with its limit lifted while ``still``): the same rule as :meth:`record`."""
+        if fails == 0:
+            self.fails, self.travel_m = 0, 0.0
+        else:
+            self.fails = fails_before if still else fails
+
     def feasible(self, score: float) -> bool:
         """Whether ``score`` is feasible against the running mean (always, until the mean exists)."""
         return self.count < 3 or score >= self.ratio * self.mean

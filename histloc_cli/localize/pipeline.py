@@ -464,11 +464,8 @@ class _Localizer:
             xc,
             Pc,
         )
-        mon.mean, mon.count, mon.fails = float(mean[0]), int(counts[0]), int(counts[1])
-        if mon.fails == 0:
-            mon.travel_m = 0.0
-        elif still:
-            mon.fails = fails0  # a miss within fail_travel_m of the last feasible update does not count
+        mon.mean, mon.count = float(mean[0]), int(counts[0])
+        mon.settle(int(counts[1]), fails_before=fails0, still=still)
         if status != TRACK_OK:
             return False
         self.hyps.state = imm.ImmState.with_combination(x_out, P_out, mu_out, xc, Pc)
@@ -610,8 +607,7 @@ class _Localizer:
         ):
             if self._tracking_step(hx, hy, u, dist_m):
                 self.fit_update(None)
-                fm = self.fit_monitor
-                if fm.fails >= fm.fail_updates:
+                if self.fit_monitor.fails >= self.fit_monitor.fail_updates:
                     # the misses start again (the running mean stays: a false alarm keeps its history)
                     self.fit_monitor.fails = 0
                     if not self.false_alarm(hx, hy, fit_failed=True):
