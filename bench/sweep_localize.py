@@ -167,6 +167,7 @@ def _localize(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]
         "x_realtime": m["run"]["duration_s"] / wall_s,
         "updates_per_s": n_upd / wall_s,
         "ms_per_update_median": h.get("cpu_ms_per_update_median"),
+        "warn_by_reason": h.get("warn_by_reason"),
     }
 
 
@@ -243,6 +244,23 @@ def print_table(rows: list[dict[str, Any]], file: Any = sys.stdout) -> None:
         print("| " + " | ".join(v.ljust(w) for v, w in zip(x, widths, strict=True)) + " |", file=file)
 
 
+def summarize_reasons(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scenario, variant and level rule (histloc_cli.localize.level): the WARN time it caused over all
+    seeds, and of it the time while the estimate was right (< 0.5 m: held back) and wrong (> 1 m: caught)."""
+    acc: dict[tuple[str, str, str], list[float]] = {}
+    for r in rows:
+        for rule, v in (r.get("warn_by_reason") or {}).items():
+            a = acc.setdefault((r["scenario"], r["variant"], rule), [0.0, 0.0, 0.0])
+            a[0] += v["warn_s"]
+            a[1] += v["right_s"]
+            a[2] += v["wrong_s"]
+    return [
+        {"scenario": sc, "variant": vn, "rule": rule, "warn_s": f"{a[0]:.1f}", "right_s": f"{a[1]:.1f}",
+         "wrong_s": f"{a[2]:.1f}"}
+        for (sc, vn, rule), a in sorted(acc.items())
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenarios", nargs="+", default=["paper_office"])
@@ -253,6 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--within-m", type=float, default=15.0, help="convergence-distance target [m]")
     ap.add_argument("--per-run", action="store_true", help="print the per-run table too")
     ap.add_argument("--json", help="write all rows to this JSON file")
+    ap.add_argument("--reasons", action="store_true",
+                    help="print, per scenario and variant, each level rule's WARN time while right / wrong")
     args = ap.parse_args(argv)
     sim_dir = Path(args.sim_dir)
     sim_dir.mkdir(parents=True, exist_ok=True)
@@ -268,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
         print_table([{k: v for k, v in r.items() if k not in ("duration_s", "wall_s")} for r in rows])
         print()
     print_table(summarize(rows, within_m=args.within_m))
+    if args.reasons:
+        print()
+        print_table(summarize_reasons(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

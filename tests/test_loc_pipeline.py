@@ -388,10 +388,10 @@ def test_a_compass_biased_for_a_stretch_is_distrusted(tmp_path_factory: pytest.T
     out = {}
     # the learnt odometry drift (orientation.drift_*) and the fit reference (fit.monitor_hold_ratio, which
     # keeps this seed's track through the stretch) hide the failure on this seed, and the old-track margin
-    # rule (fit.monitor_margin_unsure_after) reports the far place as WARN: the rule is tested without them,
-    # and the defaults as a whole must hold as well
+    # rule (fit.monitor_margin_unsure_after) reports the far place as WARN, and so does the probation after
+    # a long WARN (output.ok_hold_s): the rule is tested without them, and the defaults as a whole must hold
     hidden = ("fit: {monitor_hold_ratio: null, monitor_margin_unsure_after: null}\n"
-              "orientation: {drift_travel_m: null")
+              "output: {ok_hold_s: 0}\norientation: {drift_travel_m: null")
     for name, text in (("defaults", "{}"), ("default", hidden + "}"),
                        ("off", hidden + ", distrust_travel_m: null}")):  # fmt: skip
         loc = localize_inputs(inputs_from_simulation(run), config=parse_localizer_config(text),
@@ -522,16 +522,22 @@ def test_missed_gates_where_no_far_place_fits_better_are_a_false_alarm() -> None
     assert m["position_rmse_converged_m"] < 0.15
 
 
-def _level_only_rule(scenario: str, seed: int, rule_off: str, rule_on: str = "{}") -> tuple[float, float]:
+def _level_only_rule(
+    scenario: str, seed: int, rule_off: str, rule_on: str = "{}", *, hold: bool = False
+) -> tuple[float, float]:
     """A level rule on a simulated run of ``scenarios/<scenario>.yaml``: with ``rule_on`` (YAML; default:
     the defaults) and with ``rule_off`` the same modes, tracked estimates and correct tracks left, and the
     rule's level WARN wherever the other's is, or more often. Returns the level OK while more than 1 m off
-    [s] with the rule and without it."""
+    [s] with the rule and without it. Without ``hold`` both run without the probation after a long WARN
+    (output.ok_hold_s 0), which would hide what the rule itself catches."""
     from histloc_cli.scenario import load_scenario
     from histloc_cli.simulate import simulate
 
+    def no_hold(text: str) -> str:
+        return text if hold else ("output: {ok_hold_s: 0}" + ("" if text == "{}" else "\n" + text))
+
     run = simulate(load_scenario(DATA.parent / "scenarios" / f"{scenario}.yaml"), seed=seed)
-    out = _variants(run, {"without": rule_off, "default": rule_on})
+    out = _variants(run, {"without": no_hold(rule_off), "default": no_hold(rule_on)})
     a, b = out["default"], out["without"]
     assert a[0].diag_mode == b[0].diag_mode
     tracking = np.array(a[0].diag_mode) == "tracking"
@@ -572,6 +578,16 @@ def test_until_sure_an_old_track_never_reported_sure_needs_the_margin() -> None:
     with_rule, without = _level_only_rule("kidnapping", 26, "{}",
                                           "fit: {monitor_margin_level_until_sure: 0.05}")  # fmt: skip
     assert without > 5.0 and with_rule < 1.0
+
+
+def test_after_a_long_warn_the_level_waits_before_it_is_ok_again() -> None:
+    """scenarios/fr079_sim.yaml, seed 40 (compass): the search locks on the twin offices 18 m along the
+    corridor and the track is WARN for most of 70 s, but OK for 0.96 s after 60 s of WARN, 1.28 s after 45 s
+    and then twice for one or two updates between one-update dips: 3.2 s at level OK while 18 m off. With
+    the probation (output.ok_hold_after_warn_s 3, output.ok_hold_s 2: after 3 s of WARN, OK only after 2 s
+    that every rule lets through) none of it is OK; the modes and tracked estimates are the same."""
+    with_rule, without = _level_only_rule("fr079_sim", 40, "output: {ok_hold_s: 0}", hold=True)
+    assert without > 2.5 and with_rule == 0.0
 
 
 def test_the_fit_reference_counts_from_ten_sure_scores() -> None:

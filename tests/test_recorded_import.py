@@ -500,16 +500,18 @@ def test_intel_slice_track_travel_and_jump_rules(intel_slice: tuple[Path, Path],
     since the tracked position last jumped against the odometry (then fit.jump_ok_travel_m). They change
     the level only: the same estimates without them and with a jump bound every update's correction
     exceeds (then no track ever has its travel and nothing is OK). Here with 1 m of travel."""
-    # the slice's only track travels 2.3 m: at the default 3 m nothing in it would be OK
+    # the slice's only track travels 2.3 m: at the default 3 m nothing in it would be OK; the probation after
+    # a long WARN (output.ok_hold_s) is off, as it would hold the short OK stretches of these rules back
     t = "ok_track_travel_m_no_compass_laser"
+    h = "output: {ok_hold_s: 0}\n"
     out = _laser_slice_runs(intel_slice, tmp_path, {
-        "default": f"fit: {{{t}: 1.0}}",
-        "off": f"fit: {{{t}: null, jump_m: null}}",
-        "no jumps": f"fit: {{{t}: 1.0, jump_m: null}}",
-        "every jump": f"fit: {{{t}: 1.0, jump_m: 1.0e-9}}",
-        "short after jumps": f"fit: {{{t}: 1.0, jump_ok_travel_m: null}}",
-        "jumps at 5 cm": f"fit: {{{t}: 1.0, jump_m: 0.05, jump_ok_travel_m: null}}",
-        "jumps at 5 cm, 6 m after": f"fit: {{{t}: 1.0, jump_m: 0.05}}"})  # fmt: skip
+        "default": h + f"fit: {{{t}: 1.0}}",
+        "off": h + f"fit: {{{t}: null, jump_m: null}}",
+        "no jumps": h + f"fit: {{{t}: 1.0, jump_m: null}}",
+        "every jump": h + f"fit: {{{t}: 1.0, jump_m: 1.0e-9}}",
+        "short after jumps": h + f"fit: {{{t}: 1.0, jump_ok_travel_m: null}}",
+        "jumps at 5 cm": h + f"fit: {{{t}: 1.0, jump_m: 0.05, jump_ok_travel_m: null}}",
+        "jumps at 5 cm, 6 m after": h + f"fit: {{{t}: 1.0, jump_m: 0.05}}"})  # fmt: skip
     for name in out:
         np.testing.assert_array_equal(out[name].pose, out["default"].pose)
     ok = {name: out[name].diag_level == 0 for name in out}

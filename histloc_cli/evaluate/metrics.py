@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -393,6 +393,7 @@ class MethodSeries:
     yaw_error_rad: np.ndarray  # float64 (n,) signed, wrap(yaw_est - yaw_gt)
     cov: np.ndarray | None = None  # float64 (n, 3, 3) localizers only
     certain: np.ndarray | None = None  # bool (n,) diagnostics level OK, localizers only
+    reason: np.ndarray | None = None  # str (n,) the level rule that made it WARN ("" at OK), where recorded
     settle_t_s: list[float | None] = field(default_factory=list)  # per segment: convergence/recovery time
     converged_mask: np.ndarray | None = None  # bool (n,) samples after convergence/recovery
     lock_index: int | None = None  # first sample of the held lock (None: never)
@@ -418,11 +419,13 @@ def pair_with_ground_truth(
     pose: np.ndarray,
     cov: np.ndarray | None = None,
     level: np.ndarray | None = None,
+    reason: Sequence[str] | None = None,
 ) -> MethodSeries:
     """Pair estimates ``t_ns`` ``int64 (m,)``, ``pose`` ``float64 (m, 3)`` (frame map) with ground truth.
 
     Samples outside the ground truth's span, or with a non-finite pose, are dropped. ``cov``
-    ``(m, 3, 3)`` and ``level`` ``uint8 (m,)`` (diagnostics) travel along for localizers.
+    ``(m, 3, 3)``, ``level`` ``uint8 (m,)`` (diagnostics) and ``reason`` (m strings: the level rule that
+    made each update WARN) travel along for localizers.
     """
     t = np.asarray(t_ns, dtype=np.int64)
     p = np.asarray(pose, dtype=np.float64)
@@ -438,6 +441,7 @@ def pair_with_ground_truth(
     cov_kept = c[idx] if c is not None and c.shape == (keep.size, 3, 3) else None
     lv = None if level is None else np.asarray(level)
     certain = (lv[idx] == DIAG_OK) if lv is not None and lv.shape == (keep.size,) else None
+    why = np.asarray(reason, dtype=object) if reason is not None and len(reason) == keep.size else None
     err = np.hypot(p[:, 0] - g[:, 0], p[:, 1] - g[:, 1])
     yaw_err = wrap_angle_rad(p[:, 2] - g[:, 2])
     return MethodSeries(
@@ -453,6 +457,7 @@ def pair_with_ground_truth(
         yaw_error_rad=yaw_err,
         cov=cov_kept,
         certain=certain,
+        reason=None if why is None else why[idx],
     )
 
 
@@ -555,6 +560,7 @@ def _method_metrics(
         "hypotheses_mean",
         "hypotheses_max",
         "hypotheses_final",
+        "warn_by_reason",
     ):
         out[key] = None
     if loc is None:
@@ -569,6 +575,8 @@ def _method_metrics(
         out["confidently_wrong_s"] = float(np.sum(hold[wrong]))
         total = float(np.sum(hold))
         out["confidently_wrong_fraction"] = out["confidently_wrong_s"] / total if total > 0 else None
+        if series.reason is not None:
+            out["warn_by_reason"] = warn_by_reason(series.reason, hold, err, settings)
     cpu = np.asarray(loc.diag_cpu_ms, dtype=np.float64)
     cpu = cpu[np.isfinite(cpu)]
     if cpu.size and bool(np.any(cpu != 0.0)):
@@ -582,6 +590,24 @@ def _method_metrics(
         out["hypotheses_mean"] = float(np.mean(hyp))
         out["hypotheses_max"] = int(np.max(hyp))
         out["hypotheses_final"] = int(hyp[-1])
+    return out
+
+
+def warn_by_reason(
+    reason: np.ndarray, hold_s: np.ndarray, err_m: np.ndarray, settings: EvaluationSettings
+) -> dict[str, dict[str, float]]:
+    """Per level rule (histloc_cli.localize.level; the first that held in an update), the time it kept the
+    level at WARN: ``warn_s`` in all, ``right_s`` of it while the estimate was within the convergence
+    threshold (a right estimate held back) and ``wrong_s`` while more than the wrong threshold off (a
+    wrong one caught). Sorted by rule name; rules that never held are left out."""
+    out: dict[str, dict[str, float]] = {}
+    for name in sorted({str(r) for r in reason.tolist()} - {""}):
+        sel = reason == name
+        out[name] = {
+            "warn_s": float(np.sum(hold_s[sel])),
+            "right_s": float(np.sum(hold_s[sel & (err_m < settings.converge_threshold_m)])),
+            "wrong_s": float(np.sum(hold_s[sel & (err_m > settings.wrong_threshold_m)])),
+        }
     return out
 
 
@@ -687,6 +713,7 @@ def evaluate(
             pose=loc.pose,
             cov=loc.pose_cov,
             level=loc.diag_level,
+            reason=loc.diag_reason or None,
         )
         series[name] = s
         methods[name] = _method_metrics(s, gt, cfg, loc)

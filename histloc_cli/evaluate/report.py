@@ -91,6 +91,14 @@ class ReportResult:
 # --------------------------------------------------------------------------------------------- inputs
 
 
+#: what the report's "Why ... was WARN" table shows (metrics.json ``warn_by_reason``)
+WARN_REASONS_TEXT = (
+    "Each update at level WARN is counted under the first level rule that held (docs/localizer.md, "
+    "\"Why the level is WARN\"; the diagnostic key warn_reason): the time in all, the time while the "
+    "estimate was within the convergence threshold (a right estimate held back) and the time while it was "
+    "more than the wrong threshold off (a wrong one caught)."
+)
+
 def _read_simulation(path: Path) -> RunLog | SimulationRecord:
     """The run log with the default topics (tests swap this for a lookup of records)."""
     return load_run(path)
@@ -597,6 +605,15 @@ def render_markdown(
         if key not in methods[names[0]]:
             continue
         out.append(f"| `{key}` | {unit} | " + " | ".join(fmt(methods[n].get(key)) for n in names) + " |")
+    for name in names:
+        rows = methods[name].get("warn_by_reason")
+        if not rows:
+            continue
+        out += ["", f"## Why {name}'s level was WARN", "", WARN_REASONS_TEXT, ""]
+        out.append("| rule | WARN [s] | while right [s] | while wrong [s] |")
+        out.append("|---|---:|---:|---:|")
+        for rule, v in sorted(rows.items(), key=lambda kv: (-kv[1]["warn_s"], kv[0])):
+            out.append(f"| `{rule}` | {fmt(v['warn_s'])} | {fmt(v['right_s'])} | {fmt(v['wrong_s'])} |")
     if "relations" in m:
         out += ["", "## Relations (Kümmerle et al. 2009)", ""]
         out.append("| metric | unit | " + " | ".join(names) + " |")
@@ -767,6 +784,20 @@ def render_html(
             + f'<td class="muted">{e(text)}</td></tr>'
         )
     h.append("</table>")
+    for name in names:
+        rows = methods[name].get("warn_by_reason")
+        if not rows:
+            continue
+        h.append(
+            f"<h2>Why {e(name)}'s level was WARN</h2><p class=\"muted\">{e(WARN_REASONS_TEXT)}</p>"
+            "<table><tr><th>rule</th><th>WARN [s]</th><th>while right [s]</th><th>while wrong [s]</th></tr>"
+        )
+        for rule, v in sorted(rows.items(), key=lambda kv: (-kv[1]["warn_s"], kv[0])):
+            h.append(
+                f"<tr><td><code>{e(rule)}</code></td>{_td(v['warn_s'])}{_td(v['right_s'])}"
+                f"{_td(v['wrong_s'])}</tr>"
+            )
+        h.append("</table>")
     if "relations" in m:
         h.append(
             "<h2>Relations (Kümmerle et al. 2009)</h2><table><tr><th>metric</th><th>unit</th>"

@@ -709,6 +709,15 @@ class OutputConfig(_Model):
     follow_radius_m: PosFloat = 1.0
     follow_heading_deg: Annotated[float, Field(gt=0, le=180)] = 30.0  # ... and within this of its heading
     follow_sure_only: bool = True  # continue only a track that was reported sure (level OK) before its loss
+    # the reported level only (histloc_cli.localize.level.LevelHold): after ok_hold_after_warn_s of WARN
+    # without a break, OK only once every level rule has let ok_hold_s of updates through without a break
+    # (ok_hold_s 0: OK at once). Seeds 1-40, level OK while more than 1 m off in all: fr079_sim 6.1 -> 0 s,
+    # kidnapping 25.6 -> 11.5 s, paper_office_nocompass 1.0 -> 0 s; right estimates at level OK 0.71 -> 0.67
+    # (paper_office), 0.89 -> 0.87 (fr079_sim), 0.36 -> 0.29 (paper_office_nocompass); 40 pseudo-sonar
+    # windows: Freiburg 079 1 -> 0 s, Intel 0 s, 0.57 -> 0.54. A hold after any WARN (0 s): 2 s held fr079_sim
+    # at 0 s too but cost 0.71 -> 0.56 on paper_office (docs/localizer.md, "Why the level is WARN")
+    ok_hold_s: Annotated[float, Field(ge=0, le=3600)] = 2.0
+    ok_hold_after_warn_s: Annotated[float, Field(ge=0, le=3600)] = 3.0
 
 
 class LocalizerConfig(_Model):

@@ -14,6 +14,12 @@ from histloc_cli.jit import njit
 from histloc_cli.localize.imm import ImmState
 from histloc_cli.localize.order_stat import kth_smallest
 
+# the localizer's mode in an update: the global search (§4), tracking one hypothesis, or an update without
+# enough readings (it only predicts)
+MODE_GLOBAL = "global"
+MODE_TRACKING = "tracking"
+MODE_NO_DATA = "no_data"
+
 
 class HypothesisSet:
     """Hypotheses: IMM states (H, ...) and log-probabilities (H,) (normalized so that sum P = 1)."""

@@ -43,8 +43,16 @@ from histloc_cli.localize.gating import FeasibilityMonitor, FitReference, gate_h
 from histloc_cli.localize.heading_filter import HeadingFilter
 from histloc_cli.localize.histograms import node_match
 from histloc_cli.localize.hybrid_map import HybridMap, build_hybrid_map, expected_histograms
-from histloc_cli.localize.hypotheses import HypothesisSet, merge_same_headings, select_candidates
+from histloc_cli.localize.hypotheses import (
+    MODE_GLOBAL,
+    MODE_NO_DATA,
+    MODE_TRACKING,
+    HypothesisSet,
+    merge_same_headings,
+    select_candidates,
+)
 from histloc_cli.localize.inputs import LocalizerInputs, read_inputs
+from histloc_cli.localize.level import LEARNING_RULES, OK, LevelHold, warn_reason
 from histloc_cli.localize.mcl.sensor import (
     COMBINE_PRODUCT,
     build_likelihood_field,
@@ -70,10 +78,6 @@ from histloc_cli.localize.step_kernels import matching_orientation as step_match
 from histloc_cli.log.records import LocalizationRecord
 
 ProgressFn = Callable[[int, int], None]
-
-MODE_GLOBAL = "global"
-MODE_TRACKING = "tracking"
-MODE_NO_DATA = "no_data"
 
 #: The hypotheses' position update in one compiled call (:func:`step_kernels.tracking_step` while tracking,
 #: :func:`step_kernels.search_step` while searching globally); the tests and the benchmark switch it off to
@@ -1132,6 +1136,8 @@ class _Replay:
         self.diag_cpu = np.zeros(n_upd)
         self.diag_level = np.zeros(n_upd, dtype=np.uint8)
         self.last_sure = False  # the last update's level OK by every rule but fit.monitor_unsure_ratio
+        self.level_hold = LevelHold(cfg.output.ok_hold_s, cfg.output.ok_hold_after_warn_s)
+        self.diag_reason: list[str] = []  # per update: the level rule that made it WARN ("" at OK)
         self.diag_mode: list[str] = []
         self.belief_t: list[int] = []
         self.belief: list[np.ndarray] = []
@@ -1820,63 +1826,13 @@ class _Replay:
         self.hyp_offsets[k + 1] = self.n_total
         self.diag_n[k] = self.n_total - int(self.hyp_offsets[k])
         sigma_max = math.sqrt(_largest_eigenvalue_2x2(pose_cov[k, :2, :2]))
-        unsure = mode != MODE_TRACKING or sigma_max > cfg.output.unsure_sigma_m or loc.challenged
-        # with the fit: unsure while the end points fit the map poorly at the estimate (fit.unsure_score)
-        if not loc.fit_monitor_only:
-            bound = cfg.fit.unsure_score
-        elif self.inputs.compass_t_ns.size == 0:
-            bound = cfg.fit.monitor_unsure_score_no_compass
-        else:
-            bound = cfg.fit.monitor_unsure_score
-        unsure = unsure or (loc.fit_score is not None and loc.fit_score < bound)
-        new_track = mode == MODE_TRACKING and loc.margin_rule(after=False)
-        if new_track:
-            # sonar: OK only once the end points have fitted the tracked place at least as well as any far one
-            m = loc.fit_margin_ema
-            assert loc.margin_bound is not None
-            unsure = unsure or m is None or m < loc.margin_bound
-        # the odometry drift learns from a sure track by these rules; the log's reference below only tells
-        # the reader more (a track that fits worse than this sensor's sure ones is WARN)
-        self.last_sure = not unsure
-        if loc.fit_monitor_only and loc.fit_score is not None:
-            unsure = unsure or loc.fit_score < loc.unsure_reference_bound()
-        # the level only, as every rule below: a new track that a far place nearly ties, and (opt-in, with a
-        # compass) an older track never reported sure, need a margin over the far places
-        level_bound: float | None = None
-        first_m = cfg.fit.monitor_margin_track_m
-        if self.inputs.compass_t_ns.size == 0:
-            if new_track and (first_m is None or loc.track_travel_m < first_m):
-                level_bound = cfg.fit.monitor_margin_unsure_level_no_compass
-        elif new_track:
-            level_bound = cfg.fit.monitor_margin_unsure_level
-        elif mode == MODE_TRACKING and loc.margin_bound is not None and not loc.track_reported_ok:
-            level_bound = cfg.fit.monitor_margin_level_until_sure
-        if level_bound is not None:
-            m = loc.fit_margin_ema
-            unsure = unsure or m is None or m < level_bound
-        pull = cfg.imm.spread_pull_unsure_m
-        if pull is not None and loc.pull_ema is not None:
-            # the matches put the robot elsewhere than the spread-noise estimate (level only)
-            unsure = unsure or float(np.hypot(*loc.pull_ema)) > pull
-        ok_travel = cfg.fit.monitor_ok_travel_m_no_compass
-        if (ok_travel is not None and loc.fit_monitor_only and self.inputs.compass_t_ns.size == 0
-                and loc.travel_since_global_m < ok_travel):  # fmt: skip
-            unsure = True  # no compass: a track found over a short stretch is not reported as sure yet
-        ok_track = (cfg.fit.ok_track_travel_m_no_compass_laser if self.fit_on
-                    else cfg.fit.ok_track_travel_m_no_compass)  # fmt: skip
-        if ok_track is not None and self.inputs.compass_t_ns.size == 0 and loc.track_travel_m < ok_track:
-            unsure = True  # no compass: a track is not reported as sure before it has this travel behind it
-        jump_travel = cfg.fit.jump_ok_travel_m
-        if jump_travel is not None and loc.jumped and loc.track_travel_m < jump_travel:
-            unsure = True  # a track that jumped against the odometry: not reported as sure until it travelled
-        if mode == MODE_TRACKING and loc.margin_near_bound is not None and loc.margin_rule():
-            # nearer places (along a corridor) that fit the end points better: not reported as sure
-            m = loc.fit_margin_near_ema
-            unsure = unsure or (m is not None and m < loc.margin_near_bound)
-        if mode == MODE_TRACKING and not new_track and loc.margin_after is not None and loc.margin_rule():
-            # an old track that a far place now fits clearly better is not reported as sure (level only)
-            m = loc.fit_margin_ema
-            unsure = unsure or (m is not None and m < loc.margin_after)
+        compass = self.inputs.compass_t_ns.size > 0
+        reason = warn_reason(cfg, loc, mode=mode, sigma_max_m=sigma_max, compass=compass, fit_on=self.fit_on)
+        # the odometry drift and the log's fit reference learn from the updates the first rules let through
+        self.last_sure = reason not in LEARNING_RULES
+        reason = self.level_hold.apply(t, reason)
+        unsure = reason != OK
+        self.diag_reason.append(reason)
         self.diag_level[k] = 1 if unsure else 0
         loc.track_reported_ok = loc.track_reported_ok or (mode == MODE_TRACKING and not unsure)
         if self.last_sure and loc.fit_reference is not None and loc.fit_score is not None:
@@ -1957,6 +1913,7 @@ class _Replay:
             polar_histograms=np.asarray(self.polars, dtype=np.float32).reshape(-1, oc.sectors),
             metadata=meta,
             local_grid_origin_m=np.asarray(self.grid_origin, dtype=np.float64).reshape(-1, 2),
+            diag_reason=self.diag_reason,
         )
 
 

@@ -919,6 +919,8 @@ def load_localization(path: str | Path) -> LocalizationRecord:
             raise CorruptLogError(r.path, "hypothesis probabilities do not match the hypotheses one to one")
 
         levels, modes, n_hyp, p_max, cpu = [], [], [], [], []
+        reasons: list[str] = []
+        n_reasons = 0
         for m in r.iter_messages([T.DIAGNOSTICS]):
             st = next((s for s in m.msg.status if s.name == T.DIAGNOSTIC_NAME), None)
             if st is None:
@@ -934,6 +936,12 @@ def load_localization(path: str | Path) -> LocalizationRecord:
                 raise CorruptLogError(r.path, f"a {T.DIAGNOSTICS} status lacks a numeric {exc}") from None
             levels.append(st.level)
             modes.append(st.message)
+            why = kv.get(T.DIAG_KEY_WARN_REASON)
+            n_reasons += why is not None
+            reasons.append(why or "")
+        if n_reasons not in (0, len(levels)):
+            what = f"only some {T.DIAGNOSTICS} statuses name a {T.DIAG_KEY_WARN_REASON}"
+            raise CorruptLogError(r.path, what)
 
         belief_t, belief = [], []
         belief_origin = (0.0, 0.0)
@@ -984,6 +992,7 @@ def load_localization(path: str | Path) -> LocalizationRecord:
             diag_cpu_ms=np.array(cpu, dtype=np.float64),
             diag_level=np.array(levels, dtype=np.uint8),
             diag_mode=modes,
+            diag_reason=reasons if n_reasons else [],
             belief_t_ns=np.array(belief_t, dtype=np.int64),
             belief=belief,
             belief_resolution_m=_meta_float(meta, "belief_resolution_m", belief_res),

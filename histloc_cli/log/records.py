@@ -100,3 +100,6 @@ class LocalizationRecord:
     # float64 (G, 2) x, y [m] (frame map) of each local grid's lower-left corner (OccupancyGrid origin).
     # Empty: the writer centres each grid on the latest pose estimate at or before its stamp.
     local_grid_origin_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # (U,) or empty: the level rule that made each update WARN ("" at OK; histloc_cli.localize.level),
+    # written as the diagnostic key warn_reason; empty where the localizer does not name its rules
+    diag_reason: list[str] = field(default_factory=list)

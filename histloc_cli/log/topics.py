@@ -90,6 +90,8 @@ DIAGNOSTIC_NAME: Final = "histloc/localizer"
 DIAG_KEY_HYPOTHESES: Final = "hypotheses"
 DIAG_KEY_MAX_PROBABILITY: Final = "max_probability"
 DIAG_KEY_CPU_MS: Final = "cpu_ms"
+#: histloc's level rule that made the update WARN ("" at OK; histloc_cli.localize.level), where recorded
+DIAG_KEY_WARN_REASON: Final = "warn_reason"
 
 #: Number of OVT sectors (1 deg each, paper eq. 5) in a /localization/polar_histogram message.
 POLAR_SECTORS: Final = 360

@@ -666,18 +666,17 @@ def localization_metadata(record: LocalizationRecord) -> dict[str, str]:
     return _merge_metadata(meta, record.metadata)
 
 
-def _diagnostic_message(t_ns: int, level: int, mode: str, n_hyp: int, p_max: float, cpu_ms: float) -> bytes:
-    status = cdr.DiagnosticStatus(
-        level,
-        T.DIAGNOSTIC_NAME,
-        mode,
-        "histloc",
-        (
-            cdr.KeyValue(T.DIAG_KEY_HYPOTHESES, str(n_hyp)),
-            cdr.KeyValue(T.DIAG_KEY_MAX_PROBABILITY, _f(p_max)),
-            cdr.KeyValue(T.DIAG_KEY_CPU_MS, _f(cpu_ms)),
-        ),
+def _diagnostic_message(
+    t_ns: int, level: int, mode: str, n_hyp: int, p_max: float, cpu_ms: float, reason: str | None
+) -> bytes:
+    values: tuple[cdr.KeyValue, ...] = (
+        cdr.KeyValue(T.DIAG_KEY_HYPOTHESES, str(n_hyp)),
+        cdr.KeyValue(T.DIAG_KEY_MAX_PROBABILITY, _f(p_max)),
+        cdr.KeyValue(T.DIAG_KEY_CPU_MS, _f(cpu_ms)),
     )
+    if reason is not None:
+        values = (*values, cdr.KeyValue(T.DIAG_KEY_WARN_REASON, reason))
+    status = cdr.DiagnosticStatus(level, T.DIAGNOSTIC_NAME, mode, "histloc", values)
     return cdr.encode(
         T.DIAGNOSTIC_ARRAY, cdr.DiagnosticArray(cdr.Header(cdr.stamp_from_ns(t_ns), ""), (status,))
     )
@@ -725,6 +724,9 @@ def build_localization(record: LocalizationRecord) -> McapBuilder:
     level = _check("diag_level", record.diag_level, "int64", (n_u,))
     if len(record.diag_mode) != n_u:
         raise ValueError(f"record field diag_mode: expected {n_u} entries, got {len(record.diag_mode)}")
+    if record.diag_reason and len(record.diag_reason) != n_u:
+        raise ValueError(f"record field diag_reason: expected {n_u} entries, got {len(record.diag_reason)}")
+    reasons: list[str | None] = list(record.diag_reason) if record.diag_reason else [None] * n_u
     b_t = _check("belief_t_ns", record.belief_t_ns, "int64", (None,))
     if len(record.belief) != b_t.size:
         raise ValueError(f"record field belief: expected {b_t.size} grids, got {len(record.belief)}")
@@ -811,14 +813,15 @@ def build_localization(record: LocalizationRecord) -> McapBuilder:
         ch[T.DIAGNOSTICS],
         u_t,
         [
-            _diagnostic_message(t, lv, mode, n, p, c)
-            for t, lv, mode, n, p, c in zip(
+            _diagnostic_message(t, lv, mode, n, p, c, why)
+            for t, lv, mode, n, p, c, why in zip(
                 times,
                 level.tolist(),
                 record.diag_mode,
                 n_hyp.tolist(),
                 p_max.tolist(),
                 cpu.tolist(),
+                reasons,
                 strict=True,
             )
         ],
