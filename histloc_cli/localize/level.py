@@ -24,11 +24,13 @@ estimate back and for how long. The rules are tried in this order and the first 
 ``nearer_place``       nearer places (along a corridor) fit better (``fit.monitor_margin_near_unsure``)
 ``old_track_margin``   a far place fits an old track's end points clearly better
                        (``fit.monitor_margin_unsure_after``)
-``hold``               every rule held, but not yet for ``output.ok_hold_s``
+``hold``               no rule held, but the update is within a probation after a long WARN
+                       (``output.ok_hold_after_warn_s``, ``output.ok_hold_s``; :class:`LevelHold`)
 =====================  =================================================================================
 
-The odometry drift and the log's fit reference learn only from updates that the first five rules let
-through (:data:`LEARNING_RULES`): the later rules judge the report, not the track itself.
+The odometry drift and the log's fit reference learn only from updates that the rules up to
+``new_track_margin`` let through (:data:`LEARNING_RULES`): the later rules judge the report, not the
+track itself.
 """
 
 from __future__ import annotations
