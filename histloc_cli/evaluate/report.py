@@ -99,6 +99,13 @@ WARN_REASONS_TEXT = (
     "more than the wrong threshold off (a wrong one caught)."
 )
 
+
+def warn_rows(method: Mapping[str, Any]) -> list[tuple[str, Mapping[str, float]]]:
+    """A method's ``warn_by_reason`` as (rule, times) rows, longest WARN first (none if not recorded)."""
+    rows = method.get("warn_by_reason") or {}
+    return sorted(rows.items(), key=lambda kv: (-kv[1]["warn_s"], kv[0]))
+
+
 def _read_simulation(path: Path) -> RunLog | SimulationRecord:
     """The run log with the default topics (tests swap this for a lookup of records)."""
     return load_run(path)
@@ -606,13 +613,13 @@ def render_markdown(
             continue
         out.append(f"| `{key}` | {unit} | " + " | ".join(fmt(methods[n].get(key)) for n in names) + " |")
     for name in names:
-        rows = methods[name].get("warn_by_reason")
+        rows = warn_rows(methods[name])
         if not rows:
             continue
         out += ["", f"## Why {name}'s level was WARN", "", WARN_REASONS_TEXT, ""]
         out.append("| rule | WARN [s] | while right [s] | while wrong [s] |")
         out.append("|---|---:|---:|---:|")
-        for rule, v in sorted(rows.items(), key=lambda kv: (-kv[1]["warn_s"], kv[0])):
+        for rule, v in rows:
             out.append(f"| `{rule}` | {fmt(v['warn_s'])} | {fmt(v['right_s'])} | {fmt(v['wrong_s'])} |")
     if "relations" in m:
         out += ["", "## Relations (Kümmerle et al. 2009)", ""]
@@ -785,14 +792,14 @@ def render_html(
         )
     h.append("</table>")
     for name in names:
-        rows = methods[name].get("warn_by_reason")
+        rows = warn_rows(methods[name])
         if not rows:
             continue
         h.append(
             f"<h2>Why {e(name)}'s level was WARN</h2><p class=\"muted\">{e(WARN_REASONS_TEXT)}</p>"
             "<table><tr><th>rule</th><th>WARN [s]</th><th>while right [s]</th><th>while wrong [s]</th></tr>"
         )
-        for rule, v in sorted(rows.items(), key=lambda kv: (-kv[1]["warn_s"], kv[0])):
+        for rule, v in rows:
             h.append(
                 f"<tr><td><code>{e(rule)}</code></td>{_td(v['warn_s'])}{_td(v['right_s'])}"
                 f"{_td(v['wrong_s'])}</tr>"

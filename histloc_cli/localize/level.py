@@ -161,8 +161,8 @@ class LevelHold:
     """``output.ok_hold_s`` and ``output.ok_hold_after_warn_s``: after the level has been WARN for at least
     ``after_warn_s`` without a break (a long doubt: a search, a new track proving itself), it turns OK only
     once every rule has let the updates through for ``hold_s`` without a break; a short dip to WARN within
-    that probation starts its count again. Short dips of a sure track (one update of WARN, as a far place
-    nearly ties for a moment) do not start a probation. ``hold_s`` 0: OK at once. One per replay, fed every
+    that probation starts its count again. Short dips of a sure track (one update of WARN, as the per-update
+    fit dips below its bound) do not start a probation. ``hold_s`` 0: OK at once. One per replay, fed every
     update in time order."""
 
     def __init__(self, hold_s: float, after_warn_s: float = 0.0) -> None:
@@ -186,8 +186,6 @@ class LevelHold:
         if self.sure_since_ns is None:
             self.sure_since_ns = t_ns
         if self.probation and t_ns - self.sure_since_ns < self.hold_ns:
-            if self.warn_since_ns is None:
-                self.warn_since_ns = t_ns
             return "hold"
         self.probation = False
         self.warn_since_ns = None
